@@ -1,0 +1,246 @@
+"""The `plant` node: simulates a MEMS and publishes sparse, noisy measurements (DESIGN.md §5).
+
+Publishes `measurement` (the measured subset), `true_state` (ground truth, for evaluation),
+`/clock` (simulated time) and `/diagnostics`; subscribes `voltage_command`.
+
+Modes: `lockstep` publishes sample k, waits for the command whose stamp equals sample k's,
+then steps (after `lockstep_timeout` wall seconds it holds the last command, counts a miss and
+steps anyway); `realtime` steps on a wall timer at `rate` Hz with the latest command.
+"""
+import numpy as np
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from mems_control.nodes.base import ERROR, OK, LoopNode, model_from_values, model_param_specs
+from mems_control.nodes.runtime import main_for
+from mems_control.params import Param
+from mems_control.ros_io import (InputRejected, joint_state, ns_to_stamp, read_joint_state,
+                                 stamp_to_ns)
+from mems_sim.models import MODELS
+from mems_sim.simulator import PlantSimulator
+
+COMMAND_NAMES = ('voltage',)
+
+
+def plant_params(model_name):
+    """Parameter specs of the plant for `model_name` (its model parameters included)."""
+    cls = MODELS[model_name]
+    x0 = {'vdp_duffing': [1.0, 0.0, 0.5, 0.0], 'microactuator': [0.0, 0.0, 0.0]}[model_name]
+    return [
+        *model_param_specs(model_name),
+        Param('dt', 0.01, 'Sampling period Ts (normalized time).', lo=0.0, lo_open=True,
+              hi=10.0),
+        Param('substeps', 10, 'RK4 sub-steps per sampling period.', 'int', lo=1, hi=100000),
+        Param('measured', list(cls.default_measured), 'Measured state variables.', 'str_list',
+              read_only=True),
+        Param('initial_state', x0, 'Initial state.', 'float_list', read_only=True),
+        Param('sigma_w', 0.0, 'Std of the process disturbance force (held per period).', lo=0.0),
+        Param('sigma_v', 0.0, 'Std of the measurement noise.', lo=0.0),
+        Param('dropout', 0.0, 'Probability that a measurement is lost.', lo=0.0, hi=0.99),
+        Param('disturbance_bias', [0.0] * cls.n, 'Constant disturbance force per state.',
+              'float_list'),
+        Param('seed', 0, 'Seed of the disturbance and noise generator.', 'int', lo=0,
+              hi=2 ** 31 - 1, read_only=True),
+        Param('mode', 'lockstep', 'Timing mode.', 'str', choices=('lockstep', 'realtime'),
+              read_only=True),
+        Param('rate', 100.0, 'Wall-clock sample rate in realtime mode (Hz).', lo=0.0,
+              lo_open=True, hi=20000.0, read_only=True),
+        Param('duration', 0.0, 'Simulated time to run (0: unlimited).', lo=0.0),
+        Param('lockstep_timeout', 1.0, 'Lockstep: wall seconds to wait for a command.',
+              lo=0.0, lo_open=True, hi=3600.0),
+        Param('autostart', True, 'Start once the loop topics are connected.', 'bool',
+              read_only=True),
+        Param('start_delay', 0.2, 'Wall seconds to wait after the topics connect.', lo=0.0,
+              hi=60.0, read_only=True),
+        Param('reliable', True, 'Reliable QoS on the loop topics (else best effort).', 'bool',
+              read_only=True),
+        Param('diagnostics_period', 1.0, 'Wall seconds between /diagnostics messages.',
+              lo=0.01, hi=3600.0, read_only=True),
+    ]
+
+
+class PlantNode(LoopNode):
+    """ROS wrapper of `PlantSimulator`."""
+
+    component = 'plant'
+
+    def __init__(self, node_name='plant', **kwargs):
+        super().__init__(node_name, **kwargs)
+        self.sim = None
+        v = self.declare_params(plant_params(self.model_name), self._apply)
+        qos = self.qos
+        self.pub_meas = self.create_publisher(JointState, 'measurement', qos)
+        self.pub_true = self.create_publisher(JointState, 'true_state', qos)
+        self.pub_clock = self.create_publisher(Clock, '/clock', 10)
+        self.sub_cmd = self.create_subscription(JointState, 'voltage_command', self._on_command,
+                                                qos)
+        self.u = 0.0                  # held command
+        self.waiting_ns = None        # lockstep: stamp whose answer we wait for
+        self.answered_ns = -1         # newest sample stamp a command answered
+        self.misses = 0
+        self.started = False
+        self.finish_reason = None
+        self._start_at = None
+        self.lockstep = v['mode'] == 'lockstep'
+        self._wait_timer = None
+        self._tick_timer = None
+        if self.lockstep:
+            self._wait_timer = self.create_timer(v['lockstep_timeout'], self._on_timeout)
+            self._wait_timer.cancel()
+        self.create_timer(v['diagnostics_period'], self.publish_diagnostics)
+        if v['autostart']:
+            self._start_timer = self.create_timer(0.02, self._try_autostart)
+
+    # -- parameters -------------------------------------------------------------------------
+    def _apply(self, v):
+        """Validate a candidate parameter set and, if it all works, apply it to the simulator."""
+        model = model_from_values(self.model_name, v)
+        n = model.n
+        if len(v['disturbance_bias']) != n:
+            raise ValueError(f'disturbance_bias needs {n} values, got {len(v["disturbance_bias"])}')
+        if self.sim is None:
+            self.sim = PlantSimulator(model, v['initial_state'], v['dt'], v['substeps'],
+                                      v['measured'], v['sigma_w'], v['sigma_v'], v['dropout'],
+                                      v['seed'], v['disturbance_bias'])
+            return
+        sim = self.sim
+        sim.model, sim.dt, sim.substeps = model, v['dt'], v['substeps']
+        sim.noise.sigma_w, sim.noise.sigma_v = v['sigma_w'], v['sigma_v']
+        sim.noise.dropout = v['dropout']
+        sim.bias = np.asarray(v['disturbance_bias'], dtype=float)
+        if self._wait_timer is not None and v['lockstep_timeout'] != self.params.values[
+                'lockstep_timeout']:
+            running = not self._wait_timer.is_canceled()
+            self.destroy_timer(self._wait_timer)
+            self._wait_timer = self.create_timer(v['lockstep_timeout'], self._on_timeout)
+            if not running:
+                self._wait_timer.cancel()
+
+    # -- loop -------------------------------------------------------------------------------
+    def loop_connected(self):
+        return (self.pub_meas.get_subscription_count() > 0
+                and self.sub_cmd.get_publisher_count() > 0)
+
+    def _try_autostart(self):
+        now = self.get_clock().now().nanoseconds
+        if not self.loop_connected():
+            self._start_at = None
+            return
+        if self._start_at is None:
+            self._start_at = now + int(self.params.values['start_delay'] * 1e9)
+        if now >= self._start_at:
+            self.destroy_timer(self._start_timer)
+            self.start()
+
+    def start(self):
+        """Publish sample 0 (lockstep) or start the wall timer (realtime)."""
+        if self.started:
+            return
+        self.started = True
+        self._publish_sample()
+        if not self.lockstep:
+            self._tick_timer = self.create_timer(1.0 / self.params.values['rate'],
+                                                 self._on_tick)
+
+    def _publish_sample(self):
+        """Publish true_state, /clock and (unless dropped) the measurement at t_k."""
+        sim = self.sim
+        t_ns = sim.t_ns
+        stamp = ns_to_stamp(t_ns)
+        self.pub_clock.publish(Clock(clock=stamp))
+        self.pub_true.publish(joint_state(sim.model.state_names, t_ns, sim.x))
+        y = sim.measure()
+        if y is not None:
+            self.pub_meas.publish(joint_state(sim.measured, t_ns, y))
+        if self.lockstep:
+            if y is None:          # nothing will answer a lost sample: step right away
+                self.waiting_ns = None
+                self._advance()
+                return
+            self.waiting_ns = t_ns
+            self._wait_timer.reset()
+
+    def _advance(self):
+        """Step the simulator with the held command, then publish the next sample."""
+        duration = self.params.values['duration']
+        reason = self.sim.step(self.u)
+        if reason:
+            self._finish(reason)
+            return
+        if duration > 0 and self.sim.t >= duration - 1e-12:
+            self._finish('duration')
+            return
+        self._publish_sample()
+
+    def _finish(self, reason):
+        self.finish_reason = reason
+        self.finished = True
+        if self._wait_timer is not None:
+            self._wait_timer.cancel()
+        if self._tick_timer is not None:
+            self._tick_timer.cancel()
+        if reason in ('contact', 'non_finite'):
+            self.get_logger().error(f'simulation stopped at t={self.sim.t:.4f}: {reason}'
+                                    + (' (plate contact, x reached 1)' if reason == 'contact'
+                                       else ' (state became non-finite)'))
+        else:
+            self.get_logger().info(f'simulation finished at t={self.sim.t:.4f}')
+        self.publish_diagnostics()
+
+    def _on_command(self, msg):
+        try:
+            u = read_joint_state(msg, COMMAND_NAMES, 'effort')
+            stamp = stamp_to_ns(msg.header.stamp)
+            self.check_stamp(stamp)
+            if stamp > self.sim.t_ns:
+                raise InputRejected('future', f'stamp {stamp} ahead of sample {self.sim.t_ns}')
+        except InputRejected as exc:
+            self.rejections.reject('voltage_command', exc)
+            return
+        self.u = float(u[0])
+        self.last_stamp_ns = stamp
+        self.answered_ns = stamp
+        if self.finished or not self.started:
+            return
+        if self.lockstep and self.waiting_ns == stamp:
+            self._wait_timer.cancel()
+            self.waiting_ns = None
+            self._advance()
+
+    def _on_timeout(self):
+        if self.finished or self.waiting_ns is None:
+            self._wait_timer.cancel()
+            return
+        self.misses += 1
+        self.get_logger().warning(f'no command for sample t={self.sim.t:.4f} within '
+                                  f'{self.params.values["lockstep_timeout"]} s: holding '
+                                  f'u={self.u:g} ({self.misses} misses)',
+                                  throttle_duration_sec=2.0)
+        self.waiting_ns = None
+        self._wait_timer.cancel()
+        self._advance()
+
+    def _on_tick(self):
+        if self.finished:
+            return
+        if self.answered_ns < self.sim.t_ns:
+            self.misses += 1          # the last sample was not answered before this tick
+        self._advance()
+
+    def diagnostic_values(self):
+        sim = self.sim
+        message = 'running' if self.started and not self.finished else (
+            self.finish_reason or 'waiting for the loop to connect')
+        level = ERROR if self.finish_reason in ('contact', 'non_finite') else OK
+        return level, message, {'t': sim.t, 'samples': sim.k, 'u': self.u,
+                                'command_misses': self.misses,
+                                'contact': self.finish_reason == 'contact'}
+
+
+def main(argv=None):
+    return main_for(lambda context: PlantNode(context=context),
+                    'MEMS plant simulator node', argv)
+
+
+if __name__ == '__main__':
+    main()

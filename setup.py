@@ -1,0 +1,35 @@
+"""ament_python build of mems_control (colcon) and a plain pip install."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'mems_control'
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(include=['mems_sim', 'mems_sim.*', 'mems_control', 'mems_control.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/config', sorted(glob('config/*.yaml'))),
+    ],
+    # The ROS client libraries are deliberately not listed: on a Jazzy install they come from
+    # the system, in a virtual environment from requirements-ros.txt (PyPI wheels).
+    install_requires=['numpy', 'scipy', 'PyYAML'],
+    python_requires='>=3.10',
+    zip_safe=True,
+    maintainer='mems_control developers',
+    maintainer_email='mems-control@example.org',
+    description='Observer-based robust control of MEMS over ROS 2 (H-infinity, flatness, neurofuzzy)',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'mems_plant = mems_sim.plant_node:main',
+            'mems_estimator = mems_control.nodes.estimator_node:main',
+            'mems_controller = mems_control.nodes.controller_node:main',
+            'mems = mems_control.cli.main:main',
+        ],
+    },
+)
