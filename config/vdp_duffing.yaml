@@ -1,0 +1,66 @@
+# Coupled Van der Pol-Duffing MEMS (chapter 6.3) under nonlinear H-infinity control with the
+# H-infinity Kalman filter. Voltage input mode, x1_d = 0.8 sin(0.5 tau), 40 time units.
+# ros2 run mems_control mems_plant --ros-args --params-file vdp_duffing.yaml  (and likewise
+# mems_estimator, mems_controller); `mems run vdp_duffing` runs all three in one process.
+plant:
+  ros__parameters:
+    model: vdp_duffing
+    input_mode: voltage
+    gamma1: 0.5
+    gamma2: 0.3
+    Omega: 1.1
+    k: 0.8
+    delta: 0.8
+    nu: 1.0
+    dt: 0.01
+    substeps: 10
+    measured: [x1, x3]
+    initial_state: [1.0, 0.0, 0.5, 0.0]
+    sigma_w: 0.01
+    sigma_v: 0.01
+    seed: 1
+    mode: lockstep
+    rate: 100.0
+    duration: 40.0
+estimator:
+  ros__parameters:
+    model: vdp_duffing
+    input_mode: voltage
+    gamma1: 0.5
+    gamma2: 0.3
+    Omega: 1.1
+    k: 0.8
+    delta: 0.8
+    nu: 1.0
+    method: hinf_kf
+    dt: 0.01
+    substeps: 10
+    measured: [x1, x3]
+    initial_estimate: [0.0, 0.0, 0.0, 0.0]
+    P0: [1.0, 1.0, 1.0, 1.0]
+    Q: [1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6]
+    R: [1.0e-4, 1.0e-4]
+    W: [1.0, 1.0, 1.0, 1.0]
+    theta: 0.01
+controller:
+  ros__parameters:
+    model: vdp_duffing
+    input_mode: voltage
+    gamma1: 0.5
+    gamma2: 0.3
+    Omega: 1.1
+    k: 0.8
+    delta: 0.8
+    nu: 1.0
+    method: hinf
+    Q: [1.0, 1.0, 1.0, 1.0]
+    r: 0.01
+    rho: 6.0
+    feedforward: true
+    u_max: 50.0
+    reference:
+      kind: sines
+      offset: 0.0
+      amplitudes: [0.8]
+      frequencies: [0.5]
+      phases: [0.0]

@@ -1,0 +1,1 @@
+"""Estimators, controllers, Riccati solvers, ROS nodes and the `mems` command line."""

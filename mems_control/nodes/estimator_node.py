@@ -1,0 +1,211 @@
+"""The `estimator` node: full state from sparse measurements (DESIGN.md §5).
+
+Subscribes `measurement` and `voltage_command`, publishes `state_estimate` (stamp of the
+measurement used) and `/diagnostics`. Methods: `hinf_kf` (6.124–6.125), `ekf` (filterpy).
+
+Measurement k is processed with the command that answers measurement k−1 (the input applied
+over [t_{k−1}, t_k]). If that command has not arrived yet the measurement waits for it, at
+most `command_wait` wall seconds or until the next measurement, and is then processed with the
+last command received (counted as `missing_commands`). This makes a lockstep run
+deterministic whatever order the executor delivers the two topics in.
+"""
+import collections
+import time
+
+import numpy as np
+from sensor_msgs.msg import JointState
+
+from mems_control.estimators import ESTIMATORS, make_estimator
+from mems_control.nodes.base import OK, WARN, LoopNode, model_from_values, model_param_specs
+from mems_control.nodes.runtime import main_for
+from mems_control.params import Param
+from mems_control.ros_io import InputRejected, joint_state, read_joint_state, stamp_to_ns
+from mems_sim.models import MODELS
+
+COMMAND_NAMES = ('voltage',)
+
+
+def estimator_params(model_name):
+    cls = MODELS[model_name]
+    n, m = cls.n, len(cls.default_measured)
+    x0 = [0.0] * n
+    return [
+        *model_param_specs(model_name),
+        Param('method', 'hinf_kf', 'Estimation method.', 'str', choices=tuple(ESTIMATORS),
+              read_only=True),
+        Param('dt', 0.01, 'Sampling period Ts (normalized time).', lo=0.0, lo_open=True,
+              read_only=True),
+        Param('substeps', 10, 'RK4 sub-steps of the state propagation per period.', 'int',
+              lo=1, hi=100000, read_only=True),
+        Param('measured', list(cls.default_measured), 'Measured state variables.', 'str_list',
+              read_only=True),
+        Param('initial_estimate', x0, 'Initial estimate x̂(0).', 'float_list', read_only=True),
+        Param('P0', [1.0] * n, 'Initial covariance (n diagonal or n² entries).', 'float_list',
+              read_only=True),
+        Param('Q', [1e-4] * n, 'Process noise covariance Q (n diagonal or n² entries).',
+              'float_list'),
+        Param('R', [1e-4] * m, 'Measurement noise covariance R (m diagonal or m² entries).',
+              'float_list'),
+        Param('W', [1.0] * n, 'H-infinity weight W (6.124) (n diagonal or n² entries).',
+              'float_list'),
+        Param('theta', 0.0, 'H-infinity level θ (6.124); 0 is the Kalman filter.', lo=0.0),
+        Param('command_wait', 0.5, 'Wall seconds a measurement waits for its command.',
+              lo=0.0, hi=60.0),
+        Param('reliable', True, 'Reliable QoS on the loop topics (else best effort).', 'bool',
+              read_only=True),
+        Param('diagnostics_period', 1.0, 'Wall seconds between /diagnostics messages.',
+              lo=0.01, hi=3600.0, read_only=True),
+    ]
+
+
+def _matrix(values, n):
+    a = np.asarray(values, dtype=float)
+    if a.size == n:
+        return np.diag(a)
+    if a.size == n * n:
+        return a.reshape(n, n)
+    raise ValueError(f'needs {n} diagonal or {n * n} entries, got {a.size}')
+
+
+class EstimatorNode(LoopNode):
+    """ROS wrapper of an estimator of `mems_control.estimators`."""
+
+    component = 'estimator'
+
+    def __init__(self, node_name='estimator', **kwargs):
+        super().__init__(node_name, **kwargs)
+        self.est = None
+        v = self.declare_params(estimator_params(self.model_name), self._apply)
+        self.state_names = self.est.model.state_names
+        self.measured = tuple(v['measured'])
+        self.commands = collections.OrderedDict()   # stamp -> u, the last few
+        self.u_last = 0.0
+        self.pending = None                         # (t_ns, y, wall time) waiting for a command
+        self.prev_ns = None                         # stamp of the last processed measurement
+        self.missing_commands = 0
+        self.failures = 0
+        self.step_time = 0.0
+        self.pub_est = self.create_publisher(JointState, 'state_estimate', self.qos)
+        self.create_subscription(JointState, 'measurement', self._on_measurement, self.qos)
+        self.create_subscription(JointState, 'voltage_command', self._on_command, self.qos)
+        self.create_timer(max(0.01, v['command_wait'] / 2) if v['command_wait'] > 0 else 0.01,
+                          self._on_wait_timer)
+        self.create_timer(v['diagnostics_period'], self.publish_diagnostics)
+
+    # -- parameters -------------------------------------------------------------------------
+    def _apply(self, v):
+        model = model_from_values(self.model_name, v)
+        n, m = model.n, len(v['measured'])
+        Q, R, W = _checked('Q', v['Q'], n), _checked('R', v['R'], m), _checked('W', v['W'], n)
+        if self.est is None:
+            self.est = make_estimator(
+                v['method'], model, tuple(v['measured']), v['dt'], Q=Q, R=R, W=W,
+                theta=v['theta'], P0=_checked('P0', v['P0'], n), x0=v['initial_estimate'],
+                substeps=v['substeps'])
+            return
+        est = self.est
+        for name, value in (('Q', Q), ('R', R), ('W', W)):
+            check = getattr(est, f'check_{name}', None)
+            if check is not None:
+                ok, reason = check(value)
+                if not ok:
+                    raise ValueError(reason)
+        ok, reason = est.check_theta(v['theta'])
+        if not ok:
+            raise ValueError(reason)
+        est.model = model
+        est.set_Q(Q)
+        est.set_R(R)
+        if hasattr(est, 'set_W'):
+            est.set_W(W)
+        est.set_theta(v['theta'])
+
+    # -- inputs -----------------------------------------------------------------------------
+    def _on_command(self, msg):
+        try:
+            u = read_joint_state(msg, COMMAND_NAMES, 'effort')
+        except InputRejected as exc:
+            self.rejections.reject('voltage_command', exc)
+            return
+        stamp = stamp_to_ns(msg.header.stamp)
+        self.commands[stamp] = float(u[0])
+        self.u_last = float(u[0])
+        while len(self.commands) > 64:
+            self.commands.popitem(last=False)
+        if self.pending is not None and stamp == self.prev_ns:
+            t_ns, y, _ = self.pending
+            self.pending = None
+            self._process(t_ns, y, self.commands[stamp])
+
+    def _on_measurement(self, msg):
+        try:
+            y = read_joint_state(msg, self.measured)
+            t_ns = stamp_to_ns(msg.header.stamp)
+            self.check_stamp(t_ns, newest_ns=self._newest_ns())
+        except InputRejected as exc:
+            self.rejections.reject('measurement', exc)
+            return
+        if self.pending is not None:     # its command never came: use the last one
+            self._flush_pending()
+        if self.prev_ns is None:
+            self._process(t_ns, y, 0.0)
+        elif self.prev_ns in self.commands:
+            self._process(t_ns, y, self.commands[self.prev_ns])
+        else:
+            self.pending = (t_ns, y, time.monotonic())
+
+    def _newest_ns(self):
+        if self.pending is not None:
+            return self.pending[0]
+        return -1 if self.prev_ns is None else self.prev_ns
+
+    def _flush_pending(self):
+        t_ns, y, _ = self.pending
+        self.pending = None
+        self.missing_commands += 1
+        self._process(t_ns, y, self.u_last)
+
+    def _on_wait_timer(self):
+        if self.pending is not None and (
+                time.monotonic() - self.pending[2] >= self.params.values['command_wait']):
+            self._flush_pending()
+
+    def _process(self, t_ns, y, u_prev):
+        t0 = time.perf_counter()
+        try:
+            x_hat = self.est.step(t_ns * 1e-9, y, u_prev)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            self.failures += 1
+            self.get_logger().error(f'estimator step failed at t={t_ns * 1e-9:.4f}: {exc}',
+                                    throttle_duration_sec=2.0)
+            return
+        self.step_time = time.perf_counter() - t0
+        self.prev_ns = t_ns
+        self.last_stamp_ns = t_ns
+        if not np.all(np.isfinite(x_hat)):
+            self.failures += 1
+            return
+        self.pub_est.publish(joint_state(self.state_names, t_ns, x_hat))
+
+    def diagnostic_values(self):
+        values = dict(self.est.diagnostics())
+        values.update({'step_time_us': self.step_time * 1e6,
+                       'missing_commands': self.missing_commands, 'failures': self.failures})
+        level = WARN if self.failures or values.get('theta_fallbacks', 0) else OK
+        return level, 'running', values
+
+
+def _checked(name, values, n):
+    try:
+        return _matrix(values, n)
+    except ValueError as exc:
+        raise ValueError(f'{name} {exc}') from None
+
+
+def main(argv=None):
+    return main_for(lambda context: EstimatorNode(context=context),
+                    'MEMS state estimator node', argv)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,113 @@
+"""Process entry for the nodes: argument and parameter-file checks, executor, clean shutdown.
+
+EventsExecutor (rclpy.experimental) dispatches a message in ~15 µs against ~100 µs for the
+SingleThreadedExecutor; in rclpy 7.1.6 its spin() runs no callbacks, so every executor here is
+driven by `spin_once(timeout_sec=...)` loops. SIGINT and SIGTERM end the loop; nodes are
+destroyed and the context shut down, and the process exits 0.
+"""
+import argparse
+import os
+import signal
+import sys
+
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+
+import yaml  # noqa: E402
+
+EXECUTORS = ('events', 'single')
+
+
+def make_executor(kind, context):
+    import rclpy.executors
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    if kind == 'single':
+        return rclpy.executors.SingleThreadedExecutor(context=context)
+    raise ValueError(f'executor must be one of {EXECUTORS}, got {kind!r}')
+
+
+def check_params_files(ros_args):
+    """Parse every `--params-file` given before rcl does, to fail with a clear message."""
+    for i, arg in enumerate(ros_args):
+        if arg == '--params-file' and i + 1 < len(ros_args):
+            load_params_file(ros_args[i + 1])
+
+
+def load_params_file(path):
+    """A ROS parameter YAML as a dict {node: {'ros__parameters': {...}}}; ValueError if not."""
+    try:
+        with open(path, encoding='utf-8') as fh:
+            data = yaml.safe_load(fh)
+    except OSError as exc:
+        raise ValueError(f'cannot read parameter file {path}: {exc.strerror}') from None
+    except yaml.YAMLError as exc:
+        raise ValueError(f'malformed YAML in {path}: {exc}') from None
+    if not isinstance(data, dict):
+        raise ValueError(f'{path}: expected a mapping of node names to '
+                         '{ros__parameters: {...}}')
+    for node, section in data.items():
+        if not isinstance(section, dict) or not isinstance(section.get('ros__parameters'), dict):
+            raise ValueError(f'{path}: section {node!r} must contain a ros__parameters mapping')
+    return data
+
+
+def fail(message, code=2):
+    print(f'error: {message}', file=sys.stderr)
+    sys.exit(code)
+
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM; the spin loops poll it."""
+
+    def __init__(self):
+        self.set = False
+
+    def install(self):
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._handler)
+        return self
+
+    def _handler(self, signum, frame):
+        self.set = True
+
+
+def main_for(node_factory, description, argv=None):
+    """Run one node in its own process: `node_factory(context=...)` builds it."""
+    argv = sys.argv if argv is None else argv
+    import rclpy
+    from rclpy.utilities import remove_ros_args
+    from rclpy.signals import SignalHandlerOptions
+
+    from mems_control.params import ConfigError
+
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument('--executor', choices=EXECUTORS, default='events',
+                        help='rclpy executor (default: events, the fast one)')
+    opts = parser.parse_args(remove_ros_args(argv)[1:])
+    ros_args = argv[argv.index('--ros-args'):] if '--ros-args' in argv else []
+    try:
+        check_params_files(ros_args)
+    except ValueError as exc:
+        fail(str(exc))
+    stop = StopFlag().install()
+    context = rclpy.context.Context()
+    try:
+        rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # rcl's own argument errors
+        fail(f'cannot initialize ROS: {exc}')
+    node = None
+    try:
+        node = node_factory(context=context)
+        executor = make_executor(opts.executor, context)
+        executor.add_node(node)
+        while not stop.set and context.ok() and not getattr(node, 'finished', False):
+            executor.spin_once(timeout_sec=0.1)
+    except ConfigError as exc:
+        fail(str(exc))
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if context.ok():
+            rclpy.shutdown(context=context)
+    return 0

@@ -1,0 +1,101 @@
+"""JointState ↔ numpy, stamps, validation of incoming messages, diagnostics (DESIGN.md §5)."""
+import collections
+import math
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from sensor_msgs.msg import JointState
+
+NS_PER_S = 1_000_000_000
+
+
+class InputRejected(ValueError):
+    """An incoming message that cannot be used; `reason` is a short counter key."""
+
+    def __init__(self, reason, detail):
+        super().__init__(f'{reason}: {detail}')
+        self.reason = reason
+
+
+def stamp_to_ns(stamp):
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns):
+    return Time(sec=int(ns // NS_PER_S), nanosec=int(ns % NS_PER_S))
+
+
+def seconds_to_ns(t):
+    return int(round(t * NS_PER_S))
+
+
+def joint_state(names, stamp_ns, position=(), velocity=(), effort=()):
+    msg = JointState()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.name = list(names)
+    msg.position = [float(v) for v in position]
+    msg.velocity = [float(v) for v in velocity]
+    msg.effort = [float(v) for v in effort]
+    return msg
+
+
+def read_joint_state(msg, names, field='position'):
+    """Values of `names` (in that order) from `field` of a JointState, validated.
+
+    Rejects with a reason: unknown or missing names ('names'), array length different from the
+    name list ('size'), non-finite values ('non_finite').
+    """
+    values = getattr(msg, field)
+    if len(values) != len(msg.name):
+        raise InputRejected('size', f'{len(msg.name)} names but {len(values)} {field} values')
+    if list(msg.name) == list(names):
+        arr = np.array(values, dtype=float)
+    else:
+        index = {nm: i for i, nm in enumerate(msg.name)}
+        if len(index) != len(msg.name) or set(index) != set(names):
+            raise InputRejected('names', f'expected names {list(names)}, got {list(msg.name)}')
+        arr = np.array([values[index[nm]] for nm in names], dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise InputRejected('non_finite', f'{field} {arr.tolist()}')
+    return arr
+
+
+class RejectionLog:
+    """Counts rejected inputs per reason and logs them, throttled."""
+
+    def __init__(self, logger, throttle_s=2.0):
+        self.logger = logger
+        self.throttle_s = throttle_s
+        self.counts = collections.Counter()
+
+    @property
+    def total(self):
+        return sum(self.counts.values())
+
+    def reject(self, topic, exc):
+        self.counts[exc.reason] += 1
+        self.logger.warning(f'rejected {topic} message ({exc}); {self.total} rejected so far',
+                            throttle_duration_sec=self.throttle_s)
+
+
+def loop_qos(reliable=True, depth=10):
+    """QoS of the loop topics: reliable keep-last by default, best effort as an option."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable
+                      else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def diagnostic_status(name, hardware_id, values, level=DiagnosticStatus.OK, message='ok'):
+    """A DiagnosticStatus with `values` (a mapping) as key/value strings."""
+    status = DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id)
+    status.values = [KeyValue(key=str(k), value=_fmt(v)) for k, v in values.items()]
+    return status
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else str(v)
+    return str(v)
