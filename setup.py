@@ -23,7 +23,6 @@ setup(
     maintainer_email='mems-control@example.org',
     description='Observer-based robust control of MEMS over ROS 2 (H-infinity, flatness, neurofuzzy)',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'mems_plant = mems_sim.plant_node:main',

@@ -17,6 +17,9 @@ def build_parser():
                      'lockstep)')
     run.add_argument('--duration', type=float, help='simulated time units to run')
     run.add_argument('--executor', choices=EXECUTORS, default='events')
+    run.add_argument('--set', action='append', metavar='NODE.PARAM=VALUE',
+                     help="override a parameter (VALUE in YAML; NODE '*' for every node), "
+                     "e.g. --set controller.rho=8 --set '*.input_mode=carrier'")
     sub.add_parser('scenarios', help='list the scenarios in config/')
     return parser
 

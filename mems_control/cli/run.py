@@ -15,11 +15,37 @@ from mems_control.metrics import run_metrics
 from mems_control.nodes.runtime import StopFlag, make_executor
 
 
-def prepare_params(scenario, duration=None, realtime=False):
+NODES = ('plant', 'estimator', 'controller')
+
+
+def apply_overrides(params, assignments):
+    """Apply `NODE.PARAM=VALUE` strings (VALUE in YAML; NODE `*` sets it in every node)."""
+    for item in assignments or ():
+        key, sep, text = item.partition('=')
+        node, dot, name = key.partition('.')
+        if not (sep and dot and name):
+            raise ValueError(f'--set expects NODE.PARAM=VALUE, got {item!r}')
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ValueError(f'--set {key}: malformed value {text!r}: {exc}') from None
+        targets = NODES if node == '*' else (node,)
+        for nd in targets:
+            if nd not in params:
+                raise ValueError(f'--set {item!r}: no node section {nd!r}')
+            section = params[nd]['ros__parameters']
+            *path, leaf = name.split('.')
+            for part in path:
+                section = section.setdefault(part, {})
+            section[leaf] = value
+
+
+def prepare_params(scenario, duration=None, realtime=False, overrides=()):
     params = load_scenario(scenario)
-    for node in ('plant', 'estimator', 'controller'):
+    for node in NODES:
         if node not in params:
             raise ValueError(f'scenario {scenario!r} has no {node!r} section')
+    apply_overrides(params, overrides)
     plant = params['plant']['ros__parameters']
     if duration is not None:
         plant['duration'] = float(duration)
@@ -54,83 +80,123 @@ class Progress:
             self.stream.write('\n')
 
 
-def run_closed_loop(params, out_dir=None, executor='events', timeout=None, quiet=False):
-    """Run the loop of a merged parameter dict; returns (metrics, collector arrays)."""
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
+class LoopSession:
+    """Plant, estimator, controller and a collector in one process on one executor.
 
-    from mems_control.nodes.collector import RunCollector
-    from mems_control.nodes.controller_node import ControllerNode
-    from mems_control.nodes.estimator_node import EstimatorNode
-    from mems_sim.plant_node import PlantNode
+    `with LoopSession(params) as s: s.start(); s.spin_until(lambda: s.plant.finished)`;
+    tests drive it step by step (and call the nodes' parameter services in between).
+    """
 
-    if out_dir:
-        os.makedirs(out_dir, exist_ok=True)
-        params_path = os.path.join(out_dir, 'params.yaml')
-    else:
-        import tempfile
-        fd, params_path = tempfile.mkstemp(suffix='.yaml')
-        os.close(fd)
-    with open(params_path, 'w', encoding='utf-8') as fh:
-        yaml.safe_dump(params, fh, sort_keys=False)
-    context = rclpy.context.Context()
-    rclpy.init(args=['--ros-args', '--params-file', params_path], context=context,
-               signal_handler_options=SignalHandlerOptions.NO)
-    nodes = []
-    stop = StopFlag()
-    if not quiet:
-        stop.install()
-    try:
-        plant = PlantNode(context=context)
-        estimator = EstimatorNode(context=context)
-        controller = ControllerNode(context=context)
-        collector = RunCollector(plant.sim.model.state_names, context=context,
-                                 reliable=plant.params.values['reliable'])
-        nodes = [plant, estimator, controller, collector]
-        ex = make_executor(executor, context)
-        for nd in nodes:
-            ex.add_node(nd)
-        duration = plant.params.values['duration']
-        wall_limit = timeout or max(60.0, 20.0 * duration)
-        t_start = time.monotonic()
-        while not _connected(plant, estimator, controller, collector):
-            ex.spin_once(timeout_sec=0.01)
-            if time.monotonic() - t_start > 30.0:
-                raise RuntimeError('the loop topics did not connect within 30 s')
-        plant.start()
-        progress = Progress(duration) if not quiet else Progress(0)
-        t_loop = time.monotonic()
-        while not plant.finished and not stop.set:
-            ex.spin_once(timeout_sec=0.05)
-            progress.update(plant.sim.t)
-            if time.monotonic() - t_start > wall_limit:
+    def __init__(self, params, params_path, executor='events', extra_nodes=()):
+        import rclpy
+        from rclpy.signals import SignalHandlerOptions
+
+        from mems_control.nodes.collector import RunCollector
+        from mems_control.nodes.controller_node import ControllerNode
+        from mems_control.nodes.estimator_node import EstimatorNode
+        from mems_sim.plant_node import PlantNode
+
+        with open(params_path, 'w', encoding='utf-8') as fh:
+            yaml.safe_dump(params, fh, sort_keys=False)
+        self.context = rclpy.context.Context()
+        rclpy.init(args=['--ros-args', '--params-file', params_path], context=self.context,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.nodes = []
+        try:
+            self.plant = PlantNode(context=self.context)
+            self.estimator = EstimatorNode(context=self.context)
+            self.controller = ControllerNode(context=self.context)
+            self.collector = RunCollector(self.plant.sim.model.state_names,
+                                          context=self.context,
+                                          reliable=self.plant.params.values['reliable'])
+            self.nodes = [self.plant, self.estimator, self.controller, self.collector]
+            self.executor = make_executor(executor, self.context)
+            for nd in self.nodes + [f(self.context) for f in extra_nodes]:
+                self.executor.add_node(nd)
+        except BaseException:
+            self.close()
+            raise
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self):
+        import rclpy
+        for nd in self.nodes:
+            nd.destroy_node()
+        self.nodes = []
+        if self.context.ok():
+            rclpy.shutdown(context=self.context)
+
+    def spin_until(self, done, wall_limit, on_spin=None):
+        """Spin until `done()`; RuntimeError after `wall_limit` seconds."""
+        t0 = time.monotonic()
+        while not done():
+            self.executor.spin_once(timeout_sec=0.05)
+            if on_spin:
+                on_spin()
+            if time.monotonic() - t0 > wall_limit:
                 raise RuntimeError(f'run exceeded {wall_limit:.0f} s of wall time')
-        wall = time.monotonic() - t_loop
-        # let the last messages in flight arrive
+
+    def start(self):
+        """Wait for every loop topic to connect, then let the plant publish sample 0."""
+        self.spin_until(lambda: _connected(self.plant, self.estimator, self.controller,
+                                           self.collector), 30.0)
+        self.plant.start()
+
+    def drain(self):
         for _ in range(20):
-            ex.spin_once(timeout_sec=0.005)
-        progress.close()
-        data = collector.arrays()
-        ctrl = controller.ctrl
+            self.executor.spin_once(timeout_sec=0.005)
+
+    def metrics(self, wall=None, interrupted=False):
+        data = self.collector.arrays()
+        plant, estimator, ctrl = self.plant, self.estimator, self.controller.ctrl
         rejected = (plant.rejections.total + estimator.rejections.total
-                    + controller.rejections.total)
+                    + self.controller.rejections.total)
         metrics = run_metrics(
             plant.sim.model.state_names, data['t'], data['x'], data['x_hat'], data['x_d'],
             data['u'], infeasible_ticks=ctrl.infeasible_ticks, rejected_inputs=rejected,
             contact=plant.finish_reason == 'contact',
-            extra={'stop_reason': 'interrupted' if stop.set else plant.finish_reason,
+            extra={'stop_reason': 'interrupted' if interrupted else plant.finish_reason,
                    'command_misses': plant.misses,
                    'missing_commands': estimator.missing_commands,
                    'estimator_diagnostics': _jsonable(estimator.est.diagnostics()),
                    'controller_diagnostics': _jsonable(ctrl.diagnostics()),
                    'wall_time_s': wall,
-                   'steps_per_second': data['t'].size / wall if wall > 0 else None,
+                   'steps_per_second': data['t'].size / wall if wall else None,
                    'mode': plant.params.values['mode']})
+        return metrics, data
+
+
+def run_closed_loop(params, out_dir=None, executor='events', timeout=None, quiet=False):
+    """Run the loop of a merged parameter dict to its end; returns (metrics, arrays)."""
+    import tempfile
+    if out_dir:
+        os.makedirs(out_dir, exist_ok=True)
+        params_path = os.path.join(out_dir, 'params.yaml')
+    else:
+        fd, params_path = tempfile.mkstemp(suffix='.yaml')
+        os.close(fd)
+    stop = StopFlag()
+    if not quiet:
+        stop.install()
+    try:
+        with LoopSession(params, params_path, executor) as session:
+            session.start()
+            duration = session.plant.params.values['duration']
+            progress = Progress(0 if quiet else duration)
+            t0 = time.monotonic()
+            session.spin_until(lambda: session.plant.finished or stop.set,
+                               timeout or max(60.0, 20.0 * duration),
+                               lambda: progress.update(session.plant.sim.t))
+            wall = time.monotonic() - t0
+            session.drain()
+            progress.close()
+            metrics, data = session.metrics(wall, interrupted=stop.set)
     finally:
-        for nd in nodes:
-            nd.destroy_node()
-        if context.ok():
-            rclpy.shutdown(context=context)
         if not out_dir:
             os.unlink(params_path)
     if out_dir:
@@ -174,7 +240,7 @@ def format_summary(metrics, out_dir=None):
 
 
 def cmd_run(args):
-    params = prepare_params(args.scenario, args.duration, args.realtime)
+    params = prepare_params(args.scenario, args.duration, args.realtime, args.set)
     name = os.path.splitext(os.path.basename(args.scenario))[0]
     out = args.out or os.path.join('runs', f'{name}-{time.strftime("%Y%m%d-%H%M%S")}')
     metrics, _ = run_closed_loop(params, out, executor=args.executor)

@@ -1,0 +1,221 @@
+"""Closed loop of the Van der Pol–Duffing MEMS: H-infinity control with the H-infinity KF.
+
+Acceptance figures of the H-infinity issue (lockstep, fixed seed, vdp_duffing.yaml): RMS
+tracking error over the second half x1 ≤ 0.02, x2 ≤ 0.03, x3 ≤ 0.03, x4 ≤ 0.06; RMS
+estimation error of x2, x4 ≤ 0.02; carrier mode x1 ≤ 0.1, no NaN, infeasible ticks counted.
+"""
+import math
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import ros_env  # noqa: F401  (isolation before rclpy starts)
+from mems_control.cli.run import LoopSession, prepare_params, run_closed_loop
+from mems_control.closed_loop import run_loop
+from mems_control.config_files import config_dir
+from mems_control.controllers.hinf import HInfController
+from mems_control.estimators import make_estimator
+from mems_control.metrics import run_metrics
+from mems_control.nodes.controller_node import reference_from_values
+from mems_control.setpoints import FlatSetpoint
+from mems_sim.models import make_model
+from mems_sim.simulator import PlantSimulator
+
+TRACKING_BOUND = {'x1': 0.02, 'x2': 0.03, 'x3': 0.03, 'x4': 0.06}
+ESTIMATION_BOUND = {'x2': 0.02, 'x4': 0.02}
+MODEL_KEYS = ('gamma1', 'gamma2', 'Omega', 'k', 'delta', 'nu')
+SCENARIOS = [f'vdp_setpoint{i}' for i in range(1, 7)]
+
+
+def flat_reference_values(section):
+    """controller section → 'reference.<field>' keys, as the node sees them."""
+    return {f'reference.{k}': v for k, v in section['reference'].items()}
+
+
+def core_loop(scenario='vdp_duffing', overrides=(), duration=None):
+    """The same loop as `mems run`, without ROS: objects built from the scenario's YAML."""
+    params = prepare_params(scenario, duration, overrides=overrides)
+    p, e, c = (params[n]['ros__parameters'] for n in ('plant', 'estimator', 'controller'))
+    model = make_model('vdp_duffing', {k: p[k] for k in MODEL_KEYS}, input_mode=p['input_mode'])
+    sim = PlantSimulator(model, p['initial_state'], p['dt'], p['substeps'], p['measured'],
+                         p['sigma_w'], p['sigma_v'], 0.0, p['seed'])
+    est = make_estimator(e['method'], model, tuple(e['measured']), e['dt'],
+                         Q=np.diag(e['Q']), R=np.diag(e['R']), W=np.diag(e['W']),
+                         theta=e['theta'], P0=np.diag(e['P0']), x0=e['initial_estimate'],
+                         substeps=e['substeps'])
+    ref = {'reference.kind': 'sines', 'reference.offset': 0.0, 'reference.amplitudes': [],
+           'reference.frequencies': [], 'reference.phases': [], 'reference.levels': [],
+           'reference.step_times': [], 'reference.transition': 1.0}
+    ref.update(flat_reference_values(c))
+    ctrl = HInfController(model, FlatSetpoint(model, reference_from_values(ref)), c['Q'],
+                          c['r'], c['rho'], c['method'], c['feedforward'], c['u_max'],
+                          c.get('ff_gate', 0.2))
+    steps = int(round(p['duration'] / p['dt']))
+    out = run_loop(sim, est, ctrl, steps)
+    metrics = run_metrics(model.state_names, out['t'], out['x'], out['x_hat'], out['x_d'],
+                          out['u'], ctrl.infeasible_ticks)
+    return metrics, out, ctrl
+
+
+def assert_acceptance(metrics):
+    for nm, bound in TRACKING_BOUND.items():
+        assert metrics['rms_tracking_error'][nm] <= bound, (nm, metrics['rms_tracking_error'])
+    for nm, bound in ESTIMATION_BOUND.items():
+        assert metrics['rms_estimation_error'][nm] <= bound, (nm, metrics['rms_estimation_error'])
+
+
+def test_core_loop_meets_acceptance_in_voltage_mode():
+    metrics, out, ctrl = core_loop()
+    assert_acceptance(metrics)
+    assert metrics['infeasible_ticks'] == 0
+    assert metrics['finite']
+
+
+def test_without_feedforward_a_moving_reference_leaves_a_larger_error():
+    with_ff, _, _ = core_loop()
+    without, _, _ = core_loop(overrides=['controller.feedforward=false'])
+    assert without['rms_tracking_error']['x1'] > 3 * with_ff['rms_tracking_error']['x1']
+
+
+def test_lqr_baseline_runs_and_differs_from_hinf():
+    hinf, out_h, _ = core_loop(duration=10.0)
+    lqr, out_l, ctrl = core_loop(overrides=['controller.method=lqr'], duration=10.0)
+    assert ctrl.effective_rho == math.inf
+    assert np.max(np.abs(out_h['u'] - out_l['u'])) > 1e-3   # ρ = 6 changes the gain
+    assert lqr['finite']
+
+
+def test_carrier_mode_stays_bounded_and_counts_infeasible_ticks():
+    metrics, out, ctrl = core_loop(overrides=['*.input_mode=carrier'])
+    assert metrics['finite']
+    assert metrics['rms_tracking_error']['x1'] <= 0.1, metrics['rms_tracking_error']
+    # B(τ) = cos(ντ) e4 → 0 twice a period: there the Riccati equation is infeasible.
+    assert metrics['infeasible_ticks'] > 0
+    assert np.all(np.abs(out['u']) <= ctrl.u_max + 1e-12)
+    t_bad = out['t'][1:]
+    assert np.all(np.isfinite(out['u'])) and t_bad.size
+
+
+@pytest.mark.parametrize('scenario', SCENARIOS)
+@pytest.mark.parametrize('mode', ['voltage', 'carrier'])
+def test_six_scenarios_run_to_completion(scenario, mode):
+    metrics, out, _ = core_loop(scenario, overrides=[f'*.input_mode={mode}'])
+    assert metrics['finite'] and metrics['ticks'] == 4000
+    bound = 0.05 if mode == 'voltage' else 0.15
+    assert metrics['rms_tracking_error']['x1'] <= bound, metrics['rms_tracking_error']
+
+
+def test_ros_lockstep_run_meets_acceptance_and_equals_the_core_loop(tmp_path):
+    """Through the topics, in one process: the same numbers as the loop without ROS."""
+    params = prepare_params('vdp_duffing')
+    metrics, data = run_closed_loop(params, str(tmp_path), quiet=True, timeout=600)
+    assert_acceptance(metrics)
+    assert metrics['ticks'] == 4000 and metrics['infeasible_ticks'] == 0
+    assert metrics['command_misses'] == 0 and metrics['rejected_inputs'] == 0
+    assert (tmp_path / 'metrics.json').exists() and (tmp_path / 'params.yaml').exists()
+    core, out, _ = core_loop()
+    np.testing.assert_allclose(data['x'], out['x'], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(data['u'], out['u'], rtol=0, atol=1e-12)
+
+
+def _set_parameters(session, client_node, node, params, wall=10.0):
+    from rcl_interfaces.srv import SetParameters
+    cli = client_node.create_client(SetParameters, f'/{node}/set_parameters')
+    session.spin_until(cli.service_is_ready, wall)
+    req = SetParameters.Request(parameters=[p.to_parameter_msg() for p in params])
+    fut = cli.call_async(req)
+    session.spin_until(fut.done, wall)
+    client_node.destroy_client(cli)
+    return fut.result().results
+
+
+def test_runtime_parameter_changes_through_the_set_parameters_service(tmp_path):
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    params = prepare_params('vdp_duffing', duration=20.0)
+    holder = {}
+
+    def client(context):
+        holder['node'] = Node('param_client', context=context)
+        return holder['node']
+
+    with LoopSession(params, str(tmp_path / 'p.yaml'), extra_nodes=[client]) as s:
+        s.start()
+        s.spin_until(lambda: s.plant.sim.t >= 5.0, 120)
+        cli = holder['node']
+        ok = _set_parameters(s, cli, 'controller', [Parameter('rho', value=8.0)])
+        assert ok[0].successful and s.controller.ctrl.rho == 8.0
+        bound = s.controller.ctrl.rho_min().rho_min
+        low = _set_parameters(s, cli, 'controller', [Parameter('rho', value=0.5 * bound)])
+        assert not low[0].successful and 'rho_min' in low[0].reason
+        neg = _set_parameters(s, cli, 'controller', [Parameter('rho', value=-1.0)])
+        assert not neg[0].successful and neg[0].reason
+        badq = _set_parameters(s, cli, 'controller', [Parameter('Q', value=[1.0, 2.0])])
+        assert not badq[0].successful and 'Q' in badq[0].reason
+        nonpd = _set_parameters(s, cli, 'controller',
+                                [Parameter('Q', value=[1.0, 1.0, -1.0, 1.0])])
+        assert not nonpd[0].successful and 'positive definite' in nonpd[0].reason
+        theta = _set_parameters(s, cli, 'estimator', [Parameter('theta', value=1e6)])
+        assert not theta[0].successful and 'theta' in theta[0].reason
+        assert s.controller.ctrl.rho == 8.0 and s.estimator.est.theta == 0.01
+        s.spin_until(lambda: s.plant.finished, 300)
+        s.drain()
+        metrics, _ = s.metrics()
+    assert metrics['ticks'] == 2000
+    assert metrics['rms_tracking_error']['x1'] <= TRACKING_BOUND['x1']
+
+
+def test_three_processes_complete_a_short_scenario(tmp_path):
+    """Plant, estimator and controller as separate processes on a private domain."""
+    import rclpy
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+    params_file = f'{config_dir()}/vdp_duffing.yaml'
+    env = ros_env.subprocess_env()
+    procs = {}
+    mods = {'estimator': 'mems_control.nodes.estimator_node',
+            'controller': 'mems_control.nodes.controller_node',
+            'plant': 'mems_sim.plant_node'}
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    node = Node('listener', context=ctx)
+    got = []
+    node.create_subscription(JointState, 'voltage_command', lambda m: got.append(m), 100)
+    from rclpy.executors import SingleThreadedExecutor
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        for name, mod in mods.items():
+            extra = ['-p', 'duration:=3.0'] if name == 'plant' else []
+            procs[name] = subprocess.Popen(
+                [sys.executable, '-m', mod, '--ros-args', '--params-file', params_file,
+                 *extra], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        t0 = time.monotonic()
+        while procs['plant'].poll() is None and time.monotonic() - t0 < 90:
+            ex.spin_once(timeout_sec=0.05)
+        assert procs['plant'].poll() == 0, procs['plant'].communicate(timeout=5)
+        for _ in range(10):
+            ex.spin_once(timeout_sec=0.02)
+        for name in ('estimator', 'controller'):
+            procs[name].send_signal(signal.SIGINT)
+        for name in ('estimator', 'controller'):
+            out, err = procs[name].communicate(timeout=20)
+            assert procs[name].returncode == 0, err
+            assert 'Traceback' not in err, err
+        _, perr = procs['plant'].communicate(timeout=5)
+        assert 'simulation finished at t=3.0000' in perr
+        # The listener may miss the first commands while it discovers the others.
+        assert len(got) >= 200
+        u = np.array([m.effort[0] for m in got])
+        assert np.all(np.isfinite(u))
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
