@@ -1,0 +1,418 @@
+"""Discrete-time H-infinity Kalman filter on the per-tick linearization (6.124)–(6.125).
+
+Measurement update (6.124) and time update (6.125), DESIGN.md §3.2::
+
+    D(k)     = [I − θ W P⁻(k) + Cᵀ R⁻¹ C P⁻(k)]⁻¹
+    K(k)     = P⁻(k) D(k) Cᵀ R⁻¹
+    x̂(k)     = x̂⁻(k) + K(k) [y(k) − C x̂⁻(k)]
+    x̂⁻(k+1)  = RK4 of the nonlinear model over Ts from x̂(k), u(k) held
+    P⁻(k+1)  = Φ(k) P⁻(k) D(k) Φ(k)ᵀ + Q
+
+valid while M(k) = P⁻(k)⁻¹ − θ W + Cᵀ R⁻¹ C is positive definite. Since D = (M P⁻)⁻¹, the
+posterior covariance is P(k) = P⁻ D = M⁻¹ and K = P Cᵀ R⁻¹. With P⁻ = L Lᵀ (Cholesky) the
+congruent matrix N = Lᵀ M L = I − θ LᵀWL + (CL)ᵀR⁻¹(CL) is positive definite iff M is, so a
+Cholesky factor of N is both the validity test and the update (P = L N⁻¹ Lᵀ): no inverse of
+P⁻, and P is symmetric positive definite by construction. θ = 0 is the Kalman filter.
+
+Φ(k): the transition of A = ∂f/∂x at x̂(k) over Ts. Default ``transition='rk4'`` uses
+Φ = T4(A h)^substeps, h = Ts/substeps, T4(Z) = I + Z + Z²/2 + Z³/6 + Z⁴/24: the exact map
+of the RK4 propagation for a linear(ized) system, so P propagates with the same discrete map
+as x̂ (for a linear model θ = 0 is then exactly the discrete KF of what is simulated). It
+differs from expm(A Ts) by O((‖A‖h)⁵) per sub-step (≈1e-13 for the VdP–Duffing MEMS) and costs
+a few 4×4 products; ``transition='expm'`` is available. B(t) enters the state propagation only.
+
+Missing sample (y is None): the measurement carries no information (the R → ∞ limit of
+(6.124)): x̂ = x̂⁻ and D = (I − θ W P⁻)⁻¹, i.e. P = (P⁻⁻¹ − θW)⁻¹ — the H∞ inflation is kept,
+so the worst-case recursion is not interrupted by a dropout; θ = 0 gives P = P⁻. When that
+inverse does not exist the step is done with θ = 0 (P = P⁻) and counted as a θ fallback.
+
+No rclpy here: plain numpy/scipy, driven by the estimator node or by scripts and tests.
+"""
+import math
+
+import numpy as np
+import scipy.linalg
+from scipy.linalg.lapack import dpotrf, dtrtri
+
+from mems_sim.integrate import rk4_integrate
+
+TRANSITIONS = ('rk4', 'expm')
+
+
+# ----------------------------------------------------------------------------- helpers
+def check_matrix(name, value, n, allow_psd=False):
+    """`value` as a symmetric positive definite n×n array, or ValueError with the reason.
+
+    Accepts a scalar s (→ s·I), a length-n vector (→ diag) or an n×n (or n² flat) array.
+    """
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be numeric, got {value!r}') from None
+    if a.ndim == 0:
+        a = float(a) * np.eye(n)
+    elif a.ndim == 1 and a.size == n:
+        a = np.diag(a)
+    elif a.ndim == 1 and a.size == n * n:
+        a = a.reshape(n, n)
+    if a.shape != (n, n):
+        raise ValueError(f'{name} must be {n}x{n} (or a scalar / {n} diagonal entries), '
+                         f'got shape {a.shape}')
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f'{name} must be finite')
+    scale = max(1.0, float(np.max(np.abs(a))))
+    if np.max(np.abs(a - a.T)) > 1e-12 * scale:
+        raise ValueError(f'{name} must be symmetric')
+    a = 0.5 * (a + a.T)
+    if allow_psd:
+        if np.min(np.linalg.eigvalsh(a)) < -1e-12 * scale:
+            raise ValueError(f'{name} must be positive semi-definite')
+    else:
+        try:
+            np.linalg.cholesky(a)
+        except np.linalg.LinAlgError:
+            raise ValueError(f'{name} must be positive definite') from None
+    return a
+
+
+def selection(model, measured):
+    """(indices, C) for the measured state names; C is the m×n selection matrix."""
+    measured = tuple(measured or getattr(model, 'default_measured', ()))
+    names = tuple(model.state_names)
+    unknown = [m for m in measured if m not in names]
+    if unknown or not measured or len(set(measured)) != len(measured):
+        raise ValueError(f'measured must be distinct names among {names}, got {list(measured)}')
+    idx = np.array([names.index(m) for m in measured])
+    C = np.zeros((len(idx), len(names)))
+    C[np.arange(len(idx)), idx] = 1.0
+    return measured, idx, C
+
+
+def transition_matrix(A, Ts, substeps, method='rk4'):
+    """Φ over Ts for ẋ = A x: T4(A h)^substeps (RK4-consistent) or expm(A Ts)."""
+    if method == 'expm':
+        return scipy.linalg.expm(A * Ts)
+    Z = A * (Ts / substeps)
+    eye = np.eye(A.shape[0])
+    T = eye + Z @ (eye + Z @ (eye + Z @ (eye + Z / 4.0) / 3.0) / 2.0)
+    Phi = None
+    while True:                      # T^substeps by repeated squaring
+        if substeps & 1:
+            Phi = T if Phi is None else Phi @ T
+        substeps >>= 1
+        if not substeps:
+            return Phi
+        T = T @ T
+
+
+def cholesky_lower(M):
+    """Lower Cholesky factor of M (LAPACK potrf), or None if M is not positive definite."""
+    L, info = dpotrf(M, lower=1)
+    return L if info == 0 else None
+
+
+def propagate(model, t0, x, u, Ts, substeps):
+    """x̂⁻(k+1): RK4 of the nonlinear model from (t0, x), u held over Ts. Returns (x, ok)."""
+    _, x_new, reason = rk4_integrate(model.rhs, t0, x, u, Ts, substeps)
+    return x_new, reason is None
+
+
+def check_y(y, m):
+    """y as a finite float vector of size m, or ValueError."""
+    try:
+        a = np.asarray(y, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ValueError(f'measurement must be numeric, got {y!r}') from None
+    if a.size != m:
+        raise ValueError(f'measurement must have {m} values, got {a.size}')
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f'measurement must be finite, got {a.tolist()}')
+    return a
+
+
+def check_scalar(name, value):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be a number, got {value!r}') from None
+    if not math.isfinite(v):
+        raise ValueError(f'{name} must be finite, got {value!r}')
+    return v
+
+
+class _FilterBase:
+    """Constructor checks, Q/R/P0/x0 handling and counters shared by both filters."""
+
+    method = None
+
+    def __init__(self, model, measured, Ts, Q, R, P0=None, x0=None, substeps=10,
+                 transition='rk4'):
+        self.model = model
+        self.n = n = int(model.n)
+        self.measured, self.C_index, self.C = selection(model, measured)
+        self.m = len(self.C_index)
+        self.Ts = check_scalar('Ts', Ts)
+        if not self.Ts > 0.0:
+            raise ValueError(f'Ts must be > 0, got {Ts}')
+        if int(substeps) != substeps or int(substeps) < 1:
+            raise ValueError(f'substeps must be an integer >= 1, got {substeps}')
+        self.substeps = int(substeps)
+        if transition not in TRANSITIONS:
+            raise ValueError(f'transition must be one of {TRANSITIONS}, got {transition!r}')
+        self.transition = transition
+        self._Q = check_matrix('Q', Q, n)
+        self._R = check_matrix('R', R, self.m)
+        self._P0 = check_matrix('P0', np.eye(n) if P0 is None else P0, n)
+        self._x0 = self._check_x('x0', np.zeros(n) if x0 is None else x0)
+        self.steps = 0
+        self.updates_skipped = 0
+        self.nonfinite_events = 0
+        self.rejected_inputs = 0
+
+    def _check_x(self, name, x):
+        a = np.asarray(x, dtype=float).reshape(-1)
+        if a.shape != (self.n,) or not np.all(np.isfinite(a)):
+            raise ValueError(f'{name} must be {self.n} finite values '
+                             f'{tuple(self.model.state_names)}')
+        return a.copy()
+
+    def _check_inputs(self, t, y, u_prev):
+        try:
+            t = check_scalar('t', t)
+            u = check_scalar('u_prev', u_prev)
+            y = None if y is None else check_y(y, self.m)
+        except ValueError:
+            self.rejected_inputs += 1
+            raise
+        return t, y, u
+
+    def _phi(self, x):
+        return transition_matrix(self.model.jacobian(x), self.Ts, self.substeps, self.transition)
+
+    @property
+    def Q(self):
+        return self._Q.copy()
+
+    @property
+    def R(self):
+        return self._R.copy()
+
+    def check_Q(self, Q):
+        """(ok, reason) for a new process covariance Q (n×n SPD)."""
+        try:
+            check_matrix('Q', Q, self.n)
+        except ValueError as e:
+            return False, str(e)
+        return True, ''
+
+    def check_R(self, R):
+        """(ok, reason) for a new measurement covariance R (m×m SPD)."""
+        try:
+            check_matrix('R', R, self.m)
+        except ValueError as e:
+            return False, str(e)
+        return True, ''
+
+
+# ----------------------------------------------------------------------------- H∞ KF
+class HInfinityKalmanFilter(_FilterBase):
+    """H∞ Kalman filter (6.124)–(6.125); estimator protocol ``step(t, y, u_prev) -> x̂``."""
+
+    method = 'hinf_kf'
+
+    def __init__(self, model, measured, Ts, Q, R, W=None, theta=0.0, P0=None, x0=None,
+                 substeps=10, transition='rk4'):
+        super().__init__(model, measured, Ts, Q, R, P0, x0, substeps, transition)
+        self._W = check_matrix('W', np.eye(self.n) if W is None else W, self.n)
+        self._set_R_cache()
+        self.theta_fallbacks = 0
+        self.covariance_repairs = 0
+        self._theta = 0.0
+        self.reset()
+        # Only θ ≥ 0 here: a θ that breaks the condition at P0 is handled per step (fallback,
+        # counted); `set_theta` at runtime also refuses a θ that breaks it at the current P⁻.
+        theta = check_scalar('theta', theta)
+        if theta < 0.0:
+            raise ValueError(f'theta must be >= 0, got {theta}')
+        self._theta = theta
+
+    # -- state
+    def reset(self, x0=None, P0=None):
+        """Back to the prior (x0, P0); the next step does no time update. Counters kept."""
+        if x0 is not None:
+            self._x0 = self._check_x('x0', x0)
+        if P0 is not None:
+            self._P0 = check_matrix('P0', P0, self.n)
+        self._x = self._x0.copy()
+        self._P = self._P0.copy()
+        self._x_prior = self._x0.copy()
+        self._P_prior = self._P0.copy()
+        self._started = False
+        self.last_innovation = np.zeros(self.m)
+        self.last_theta_ok = True
+
+    @property
+    def x(self):
+        """Posterior x̂(k)."""
+        return self._x.copy()
+
+    @property
+    def P(self):
+        """Posterior covariance P⁻(k) D(k) = M(k)⁻¹."""
+        return self._P.copy()
+
+    @property
+    def x_prior(self):
+        return self._x_prior.copy()
+
+    @property
+    def P_prior(self):
+        return self._P_prior.copy()
+
+    @property
+    def theta(self):
+        return self._theta
+
+    @property
+    def W(self):
+        return self._W.copy()
+
+    def _set_R_cache(self):
+        self._Rinv = np.linalg.inv(self._R)
+        self._Rinv = 0.5 * (self._Rinv + self._Rinv.T)
+
+    # -- parameters (refuse with a reason, keep the old value)
+    def _condition_factor(self, theta, P_prior, with_measurement=True, count=False):
+        """Cholesky of N = I − θ LᵀWL [+ (CL)ᵀR⁻¹(CL)] with P⁻ = LLᵀ, or None if not PD."""
+        L = self._chol_prior(P_prior, count)
+        N = np.eye(self.n)
+        if theta != 0.0:
+            N = N - theta * (L.T @ self._W @ L)
+        if with_measurement:
+            CL = L[self.C_index, :]
+            N = N + CL.T @ self._Rinv @ CL
+        return L, cholesky_lower(N)
+
+    def check_theta(self, theta):
+        """(ok, reason): θ ≥ 0, finite, and P⁻⁻¹ − θW + CᵀR⁻¹C > 0 at the current P⁻."""
+        try:
+            theta = check_scalar('theta', theta)
+        except ValueError as e:
+            return False, str(e)
+        if theta < 0.0:
+            return False, f'theta must be >= 0, got {theta}'
+        _, G = self._condition_factor(theta, self._P_prior)
+        if G is None:
+            return False, (f'theta={theta} breaks the H-infinity condition: '
+                           'P_prior^-1 - theta*W + C^T R^-1 C is not positive definite')
+        return True, ''
+
+    def set_theta(self, theta):
+        ok, reason = self.check_theta(theta)
+        if not ok:
+            raise ValueError(reason)
+        self._theta = float(theta)
+
+    def set_Q(self, Q):
+        self._Q = check_matrix('Q', Q, self.n)
+
+    def set_R(self, R):
+        self._R = check_matrix('R', R, self.m)
+        self._set_R_cache()
+
+    def check_W(self, W):
+        """(ok, reason) for a new weight W (n×n SPD)."""
+        try:
+            check_matrix('W', W, self.n)
+        except ValueError as e:
+            return False, str(e)
+        return True, ''
+
+    def set_W(self, W):
+        self._W = check_matrix('W', W, self.n)
+
+    # -- recursion
+    def _chol_prior(self, P_prior, count=False):
+        L = cholesky_lower(P_prior)
+        if L is not None:
+            return L
+        # P⁻ lost definiteness numerically: clamp its eigenvalues and count it.
+        if count:
+            self.covariance_repairs += 1
+        w, V = np.linalg.eigh(0.5 * (P_prior + P_prior.T))
+        w = np.maximum(w, 1e-12 * max(1.0, float(np.max(np.abs(w)))))
+        return np.linalg.cholesky((V * w) @ V.T)
+
+    def _time_update(self, t, u):
+        """(6.125) from the stored posterior over [t − Ts, t] with u held."""
+        x, P = self._x, self._P
+        x_new, ok = propagate(self.model, t - self.Ts, x, u, self.Ts, self.substeps)
+        Phi = self._phi(x)
+        P_new = Phi @ P @ Phi.T + self._Q
+        P_new = 0.5 * (P_new + P_new.T)
+        if not ok or not np.all(np.isfinite(P_new)):
+            self.nonfinite_events += 1
+            if not np.all(np.isfinite(x_new)):
+                x_new = x.copy()
+            if not np.all(np.isfinite(P_new)):
+                P_new = P + self._Q
+        return x_new, P_new
+
+    def _measurement_update(self, x_prior, P_prior, y):
+        """(6.124) via N = Lᵀ M L; θ = 0 when the condition fails. Returns (x, P)."""
+        theta = self._theta
+        if y is None and theta == 0.0:
+            self.last_theta_ok = True
+            return x_prior.copy(), P_prior.copy()
+        L, G = self._condition_factor(theta, P_prior, y is not None, count=True)
+        self.last_theta_ok = G is not None
+        if G is None:
+            self.theta_fallbacks += 1
+            if y is None:
+                return x_prior.copy(), P_prior.copy()
+            L, G = self._condition_factor(0.0, P_prior, True)
+        S = L @ dtrtri(G, lower=1)[0].T      # P = L N⁻¹ Lᵀ = S Sᵀ, S = L G⁻ᵀ
+        P = S @ S.T
+        P = 0.5 * (P + P.T)
+        if y is None:
+            return x_prior.copy(), P
+        innov = y - x_prior[self.C_index]
+        self.last_innovation = innov
+        K = P[:, self.C_index] @ self._Rinv  # K = P⁻ D Cᵀ R⁻¹ = P Cᵀ R⁻¹
+        return x_prior + K @ innov, P
+
+    def step(self, t, y, u_prev):
+        """One tick: time update (6.125) with u_prev, then measurement update (6.124) with y
+        (None: missing sample). Returns a copy of x̂(k). ValueError on a bad y, state kept."""
+        t, y, u = self._check_inputs(t, y, u_prev)
+        if self._started:
+            x_prior, P_prior = self._time_update(t, u)
+        else:
+            x_prior, P_prior = self._x0.copy(), self._P0.copy()
+        if y is None:
+            self.updates_skipped += 1
+        x, P = self._measurement_update(x_prior, P_prior, y)
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
+            self.nonfinite_events += 1
+            x, P = x_prior.copy(), P_prior.copy()
+        self._x_prior, self._P_prior = x_prior, P_prior
+        self._x, self._P = x, P
+        self._started = True
+        self.steps += 1
+        return x.copy()
+
+    def diagnostics(self):
+        """Counters and health figures for /diagnostics."""
+        return {
+            'method': self.method,
+            'steps': self.steps,
+            'theta': self._theta,
+            'theta_fallbacks': self.theta_fallbacks,
+            'last_theta_ok': self.last_theta_ok,
+            'updates_skipped': self.updates_skipped,
+            'nonfinite_events': self.nonfinite_events,
+            'covariance_repairs': self.covariance_repairs,
+            'rejected_inputs': self.rejected_inputs,
+            'trace_P': float(np.trace(self._P)),
+            'innovation_norm': float(np.linalg.norm(self.last_innovation)),
+        }
