@@ -14,6 +14,7 @@ from typing import Any, Callable, Optional, Sequence
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
+from rclpy.exceptions import ParameterException
 
 
 class ConfigError(Exception):
@@ -114,13 +115,16 @@ class ParameterSet:
         if unknown:
             raise ConfigError(f'unknown parameter(s) for node {node.get_name()!r}: '
                               f'{", ".join(unknown)}; known: {", ".join(sorted(self.specs))}')
-        raw = {}
-        for p in specs:
-            raw[p.name] = node.declare_parameter(p.name, p.default, p.descriptor()).value
+        values = {}
         try:
-            values = {name: self.specs[name].coerce(v) for name, v in raw.items()}
+            for p in specs:
+                given = overrides.get(p.name)
+                if given is not None:     # our own check first: the clearer message
+                    p.coerce(given.value)
+                values[p.name] = p.coerce(
+                    node.declare_parameter(p.name, p.default, p.descriptor()).value)
             apply(values)
-        except ValueError as exc:
+        except (ValueError, ParameterException) as exc:
             raise ConfigError(f'invalid parameter for node {node.get_name()!r}: {exc}') from None
         self.values = values
         node.add_on_set_parameters_callback(self._on_set)

@@ -143,34 +143,47 @@ class PlantNode(LoopNode):
                                                  self._on_tick)
 
     def _publish_sample(self):
-        """Publish true_state, /clock and (unless dropped) the measurement at t_k."""
-        sim = self.sim
-        t_ns = sim.t_ns
-        stamp = ns_to_stamp(t_ns)
-        self.pub_clock.publish(Clock(clock=stamp))
-        self.pub_true.publish(joint_state(sim.model.state_names, t_ns, sim.x))
-        y = sim.measure()
-        if y is not None:
-            self.pub_meas.publish(joint_state(sim.measured, t_ns, y))
-        if self.lockstep:
-            if y is None:          # nothing will answer a lost sample: step right away
-                self.waiting_ns = None
-                self._advance()
+        """Publish true_state, /clock and (unless dropped) the measurement at t_k.
+
+        Lockstep: nothing will answer a lost sample, so the plant steps right away with the
+        held command; a loop, not a recursion through `_advance`, so that a long run of lost
+        samples (dropout up to 0.99) cannot exhaust the interpreter stack.
+        """
+        while True:
+            sim = self.sim
+            t_ns = sim.t_ns
+            stamp = ns_to_stamp(t_ns)
+            self.pub_clock.publish(Clock(clock=stamp))
+            self.pub_true.publish(joint_state(sim.model.state_names, t_ns, sim.x))
+            y = sim.measure()
+            if y is not None:
+                self.pub_meas.publish(joint_state(sim.measured, t_ns, y))
+            if not self.lockstep:
                 return
-            self.waiting_ns = t_ns
-            self._wait_timer.reset()
+            if y is not None:
+                self.waiting_ns = t_ns
+                self._wait_timer.reset()
+                return
+            self.waiting_ns = None
+            if not self._step():
+                return
 
     def _advance(self):
         """Step the simulator with the held command, then publish the next sample."""
+        if self._step():
+            self._publish_sample()
+
+    def _step(self):
+        """One simulator step with the held command; False once the run has finished."""
         duration = self.params.values['duration']
         reason = self.sim.step(self.u)
         if reason:
             self._finish(reason)
-            return
+            return False
         if duration > 0 and self.sim.t >= duration - 1e-12:
             self._finish('duration')
-            return
-        self._publish_sample()
+            return False
+        return True
 
     def _finish(self, reason):
         self.finish_reason = reason

@@ -37,7 +37,7 @@ class PlantSimulator:
         self.bias = np.zeros(model.n) if disturbance_bias is None else np.asarray(
             disturbance_bias, dtype=float)
         self.stopped = None        # None, 'contact' or 'non_finite'
-        self.stop_time = None
+        self.stop_time = None      # time of the state `x` kept when it stopped
         self._w, self._v, self._drop = self.noise.draw()
         contact = getattr(model, 'in_contact', None)
         self._stop = contact
@@ -68,11 +68,12 @@ class PlantSimulator:
         def rhs(t, x, u_):
             return model.rhs(t, x, u_) + d
 
-        _, x, reason = rk4_integrate(rhs, self.t, self.x, float(u), self.dt, self.substeps,
-                                     self._stop)
+        t_end, x, reason = rk4_integrate(rhs, self.t, self.x, float(u), self.dt,
+                                         self.substeps, self._stop)
         self.x = x
         if reason:
-            self.stopped, self.stop_time = reason, self.t
+            # the event's sub-step time (the time of the returned state), not the period start
+            self.stopped, self.stop_time = reason, t_end
             return reason
         self.k += 1
         self.t_ns += self.dt_ns

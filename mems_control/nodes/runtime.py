@@ -42,7 +42,10 @@ def load_params_file(path):
     except OSError as exc:
         raise ValueError(f'cannot read parameter file {path}: {exc.strerror}') from None
     except yaml.YAMLError as exc:
-        raise ValueError(f'malformed YAML in {path}: {exc}') from None
+        mark = getattr(exc, 'problem_mark', None)
+        where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
+        problem = getattr(exc, 'problem', None) or str(exc).splitlines()[0]
+        raise ValueError(f'malformed YAML in {path}{where}: {problem}') from None
     if not isinstance(data, dict):
         raise ValueError(f'{path}: expected a mapping of node names to '
                          '{ros__parameters: {...}}')
@@ -84,12 +87,15 @@ def main_for(node_factory, description, argv=None):
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument('--executor', choices=EXECUTORS, default='events',
                         help='rclpy executor (default: events, the fast one)')
-    opts = parser.parse_args(remove_ros_args(argv)[1:])
     ros_args = argv[argv.index('--ros-args'):] if '--ros-args' in argv else []
     try:
         check_params_files(ros_args)
+        own_args = remove_ros_args(argv)[1:]
     except ValueError as exc:
         fail(str(exc))
+    except Exception as exc:  # rcl's argument parser
+        fail(f'invalid ROS arguments: {exc}')
+    opts = parser.parse_args(own_args)
     stop = StopFlag().install()
     context = rclpy.context.Context()
     try:

@@ -1,0 +1,162 @@
+"""ament_python layout (DESIGN.md §4, §5): package.xml, setup.cfg, and a real `colcon build`
+of a copy of the package whose installed `mems_plant` starts and stops cleanly.
+
+The build takes ~5–60 s; every subprocess here is bounded by a timeout, and the tests carry
+a `timeout` mark when pytest-timeout is installed.
+"""
+import configparser
+import glob
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import xml.etree.ElementTree as ET
+
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PKG = 'mems_control'
+DOMAIN_ID = 100 + os.getpid() % 100
+BUILD_TIMEOUT = 600
+
+try:
+    import pytest_timeout  # noqa: F401
+    slow = pytest.mark.timeout(BUILD_TIMEOUT + 120)
+except ImportError:      # no plugin: the subprocess timeouts below bound the test
+    def slow(f):
+        return f
+
+EXEC_DEPENDS = {'rclpy', 'std_msgs', 'sensor_msgs', 'diagnostic_msgs', 'rosgraph_msgs',
+                'rcl_interfaces', 'python3-numpy', 'python3-scipy'}
+EXECUTABLES = ('mems_plant', 'mems_estimator', 'mems_controller', 'mems')
+COPY = ('package.xml', 'setup.py', 'setup.cfg', 'resource', 'config', 'mems_sim',
+        'mems_control')
+
+
+# --------------------------------------------------------------------------------------------
+# (a) metadata
+# --------------------------------------------------------------------------------------------
+
+def test_package_xml():
+    root = ET.parse(os.path.join(REPO, 'package.xml')).getroot()
+    assert root.tag == 'package' and root.get('format') == '3', root.attrib
+    assert root.findtext('name') == PKG
+    deps = {e.text.strip() for e in root.findall('exec_depend')}
+    missing = EXEC_DEPENDS - deps
+    assert not missing, f'package.xml lacks exec_depend {sorted(missing)}'
+    assert root.findtext('export/build_type') == 'ament_python'
+    for tag in ('version', 'description', 'maintainer', 'license'):
+        assert (root.findtext(tag) or '').strip(), f'package.xml needs <{tag}>'
+
+
+def test_setup_cfg_and_resource_marker():
+    cfg = configparser.ConfigParser(interpolation=None)
+    assert cfg.read(os.path.join(REPO, 'setup.cfg'))
+    assert cfg.get('develop', 'script_dir') == f'$base/lib/{PKG}'
+    assert cfg.get('install', 'install_scripts') == f'$base/lib/{PKG}'
+    assert os.path.isfile(os.path.join(REPO, 'resource', PKG)), 'resource/<pkg> marker'
+    assert os.path.isfile(os.path.join(REPO, 'config', 'vdp_duffing.yaml'))
+
+
+# --------------------------------------------------------------------------------------------
+# (b) colcon build
+# --------------------------------------------------------------------------------------------
+
+def find_colcon():
+    return shutil.which('colcon', path=os.path.dirname(sys.executable))
+
+
+@pytest.fixture(scope='module')
+def built(tmp_path_factory):
+    colcon = find_colcon()
+    if colcon is None:
+        pytest.skip(f'colcon not installed beside {sys.executable} '
+                    '(pip install colcon-common-extensions)')
+    tmp = tmp_path_factory.mktemp('colcon')
+    src = tmp / 'src' / PKG
+    src.mkdir(parents=True)
+    ignore = shutil.ignore_patterns('__pycache__', '*.pyc', '*.egg-info')
+    for name in COPY:
+        path = os.path.join(REPO, name)
+        if os.path.isdir(path):
+            shutil.copytree(path, src / name, ignore=ignore)
+        else:
+            shutil.copy2(path, src / name)
+    env = dict(os.environ, COLCON_HOME=str(tmp / 'colcon_home'))
+    cmd = [colcon, '--log-base', str(tmp / 'log'), 'build', '--base-paths', str(tmp / 'src'),
+           '--build-base', str(tmp / 'build'), '--install-base', str(tmp / 'install')]
+    p = subprocess.run(cmd, cwd=str(tmp), env=env, capture_output=True, text=True,
+                       timeout=BUILD_TIMEOUT)
+    assert p.returncode == 0, f'colcon build failed:\n{p.stdout}\n{p.stderr}'
+    assert '1 package finished' in p.stdout, p.stdout
+    return tmp / 'install' / PKG
+
+
+@slow
+def test_colcon_build_layout(built):
+    lib = built / 'lib' / PKG
+    for exe in EXECUTABLES:
+        path = lib / exe
+        assert path.is_file(), f'{path} missing; lib/{PKG} has {sorted(os.listdir(lib))}'
+        assert os.access(path, os.X_OK), f'{path} not executable'
+    marker = built / 'share' / 'ament_index' / 'resource_index' / 'packages' / PKG
+    assert marker.is_file(), 'ament index marker missing: ros2 run would not find the package'
+    assert (built / 'share' / PKG / 'config' / 'vdp_duffing.yaml').is_file()
+    assert (built / 'share' / PKG / 'package.xml').is_file()
+    sites = glob.glob(str(built / 'lib' / 'python3.*' / 'site-packages'))
+    assert len(sites) == 1, sites
+    for pkg in ('mems_sim', 'mems_control'):
+        assert os.path.isfile(os.path.join(sites[0], pkg, '__init__.py')), pkg
+
+
+def installed_env(built):
+    site = glob.glob(str(built / 'lib' / 'python3.*' / 'site-packages'))[0]
+    env = dict(os.environ, PYTHONPATH=site, ROS_DOMAIN_ID=str(DOMAIN_ID),
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    return env, site
+
+
+@slow
+def test_built_plant_runs_from_install_and_stops_on_sigterm(built, tmp_path):
+    env, site = installed_env(built)
+    # the built copy, not the source tree, is what runs
+    p = subprocess.run([sys.executable, '-c', 'import mems_sim; print(mems_sim.__file__)'],
+                       cwd=str(tmp_path), env=env, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0 and p.stdout.strip().startswith(site), (p.stdout, p.stderr)
+
+    exe = str(built / 'lib' / PKG / 'mems_plant')
+    proc = subprocess.Popen([exe, '--ros-args', '-r', '__node:=plant_built'], cwd=str(tmp_path),
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        up = wait_for_node('plant_built', proc, 30.0)
+        assert proc.poll() is None, proc.communicate()
+        assert up, 'the built mems_plant never appeared on the ROS graph'
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=15)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, (proc.returncode, err)
+    assert 'Traceback' not in err, err
+
+
+def wait_for_node(name, proc, timeout):
+    """Poll the ROS graph (private domain) until node `name` shows up or the process ends."""
+    import rclpy
+    import rclpy.context
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN_ID)
+    node = rclpy.create_node('packaging_probe', context=ctx)
+    try:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and proc.poll() is None:
+            if name in [n for n, _ in node.get_node_names_and_namespaces()]:
+                return True
+            time.sleep(0.05)
+        return False
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)

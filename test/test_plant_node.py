@@ -1,0 +1,561 @@
+"""The `plant` node (DESIGN.md §5): topics, lockstep and realtime timing, input validation,
+runtime parameters, contact; and the process entry (bad parameter files, signals).
+
+Executors are spun in-process with bounded `spin_once` loops; every test has its own
+rclpy Context. Wall-time bounds below are generous guards against hangs, not assertions on
+speed (except the realtime rate test, whose bound is stated).
+"""
+import os
+
+# Isolation before rclpy is initialized: a private domain per test process, this host only.
+DOMAIN_ID = 100 + os.getpid() % 100          # valid ids are 0..232
+os.environ['ROS_DOMAIN_ID'] = str(DOMAIN_ID)
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+import contextlib  # noqa: E402
+import math  # noqa: E402
+import signal  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import rclpy  # noqa: E402
+import rclpy.context  # noqa: E402
+from builtin_interfaces.msg import Time  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.experimental import EventsExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from mems_sim.integrate import NoiseModel  # noqa: E402
+from mems_sim.models import make_model  # noqa: E402
+from mems_sim.plant_node import PlantNode  # noqa: E402
+from mems_sim.simulator import PlantSimulator  # noqa: E402
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+NS = 1_000_000_000
+QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def to_ns(stamp):
+    return stamp.sec * NS + stamp.nanosec
+
+
+def to_stamp(ns):
+    return Time(sec=ns // NS, nanosec=ns % NS)
+
+
+# --------------------------------------------------------------------------------------------
+# harness
+# --------------------------------------------------------------------------------------------
+
+class FakeController(Node):
+    """Answers each measurement with `policy(self, stamp_ns, y)` (None: no answer) on
+    `voltage_command`, stamped with the measurement's stamp; records what the plant sends."""
+
+    def __init__(self, context, policy, name='fake_controller'):
+        super().__init__(name, context=context)
+        self.policy = policy
+        self.pub = self.create_publisher(JointState, 'voltage_command', QOS)
+        self.meas = []           # (stamp_ns, names, positions, wall time)
+        self.true = {}           # stamp_ns -> (names, positions)
+        self.sent = {}           # stamp_ns -> u of the (last) valid answer to that sample
+        self.diag = []
+        self.clock = []
+        self.create_subscription(JointState, 'measurement', self._on_meas, QOS)
+        self.create_subscription(JointState, 'true_state', self._on_true, QOS)
+        self.create_subscription(DiagnosticArray, '/diagnostics', self.diag.append, 100)
+        self.create_subscription(Clock, '/clock', lambda m: self.clock.append(to_ns(m.clock)),
+                                 QOS)
+
+    def _on_meas(self, msg):
+        stamp = to_ns(msg.header.stamp)
+        y = np.array(msg.position)
+        self.meas.append((stamp, list(msg.name), list(msg.position), time.monotonic()))
+        u = self.policy(self, stamp, y)
+        if u is not None:
+            self.send(stamp, [u])
+            self.sent[stamp] = float(u)
+
+    def _on_true(self, msg):
+        self.true[to_ns(msg.header.stamp)] = (list(msg.name), list(msg.position))
+
+    def send(self, stamp_ns, effort, names=('voltage',)):
+        msg = JointState()
+        msg.header.stamp = to_stamp(stamp_ns)
+        msg.name = list(names)
+        msg.effort = [float(e) for e in effort]
+        self.pub.publish(msg)
+
+
+class Loop:
+    """A context, an executor and the nodes on it; `close()` tears all down."""
+
+    def __init__(self, executor='events'):
+        self.ctx = rclpy.context.Context()
+        rclpy.init(context=self.ctx, domain_id=DOMAIN_ID)
+        self.ex = (EventsExecutor(context=self.ctx) if executor == 'events'
+                   else SingleThreadedExecutor(context=self.ctx))
+        self.nodes = []
+
+    def add(self, node):
+        self.ex.add_node(node)
+        self.nodes.append(node)
+        return node
+
+    def plant(self, namespace=None, **params):
+        params = {'duration': 1.0, 'start_delay': 0.05, **params}
+        kw = {} if namespace is None else {'namespace': namespace}
+        return self.add(PlantNode(context=self.ctx, parameter_overrides=[
+            Parameter(k, value=v) for k, v in params.items()], **kw))
+
+    def controller(self, policy, **kw):
+        return self.add(FakeController(self.ctx, policy, **kw))
+
+    def spin_until(self, cond, timeout=15.0):
+        """Spin until cond() holds (True) or `timeout` wall seconds pass (False)."""
+        end = time.monotonic() + timeout
+        while not cond():
+            if time.monotonic() > end:
+                return False
+            self.ex.spin_once(timeout_sec=0.01)
+        return True
+
+    def spin_for(self, seconds):
+        self.spin_until(lambda: False, seconds)
+
+    def close(self):
+        for n in self.nodes:
+            self.ex.remove_node(n)
+            n.destroy_node()
+        self.ex.shutdown()
+        if self.ctx.ok():
+            rclpy.shutdown(context=self.ctx)
+
+
+@contextlib.contextmanager
+def ros_loop(executor='events'):
+    loop = Loop(executor)
+    try:
+        yield loop
+    finally:
+        loop.close()
+
+
+@pytest.fixture
+def loop():
+    with ros_loop() as lp:
+        yield lp
+
+
+def feedback(ctrl, stamp, y):
+    """A policy that depends on the measurement, so noise enters the trajectory."""
+    return 0.5 * math.sin(stamp * 1e-9) - 0.3 * y[0]
+
+
+def offline_twin(plant, commands):
+    """PlantSimulator with the node's parameters, fed `commands[stamp]` (held when absent):
+    list of states at each sample, and the final state."""
+    v = plant.params.values
+    model = make_model(plant.model_name, {k: v[k] for k in plant.sim.model.params.__dict__},
+                       input_mode=v['input_mode'])
+    sim = PlantSimulator(model, v['initial_state'], v['dt'], v['substeps'], v['measured'],
+                         v['sigma_w'], v['sigma_v'], v['dropout'], v['seed'],
+                         v['disturbance_bias'])
+    u, xs = 0.0, []
+    while sim.t < v['duration'] - 1e-12:
+        xs.append((sim.t_ns, sim.x.copy()))
+        u = commands.get(sim.t_ns, u)
+        if sim.step(u):
+            break
+    return xs, sim.x
+
+
+# --------------------------------------------------------------------------------------------
+# topics
+# --------------------------------------------------------------------------------------------
+
+EXPECTED_TOPICS = {
+    'measurement': 'sensor_msgs/msg/JointState',
+    'true_state': 'sensor_msgs/msg/JointState',
+    'voltage_command': 'sensor_msgs/msg/JointState',
+    '/clock': 'rosgraph_msgs/msg/Clock',
+    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+}
+
+
+def expected(ns):
+    return {(t if t.startswith('/') else f'{ns.rstrip("/")}/{t}'): ty
+            for t, ty in EXPECTED_TOPICS.items()}
+
+
+def test_topic_names_and_types(loop):
+    """Relative loop topics (so `-r __ns:=/dev1` works), absolute /clock and /diagnostics."""
+    plant = loop.plant(autostart=False)
+    plant2 = loop.plant(namespace='/dev1', autostart=False)
+    probe = loop.add(Node('probe', context=loop.ctx))
+    want = {**expected('/'), **expected('/dev1')}
+
+    def graph():
+        return dict(probe.get_topic_names_and_types())
+
+    def complete():
+        g = graph()
+        return all(t in g for t in want)
+
+    assert loop.spin_until(complete, 10.0), f'topics seen: {graph()}'
+    g = graph()
+    for topic, ty in want.items():
+        assert g[topic] == [ty], (topic, g[topic])
+    assert plant.get_fully_qualified_name() == '/plant'
+    assert plant2.get_fully_qualified_name() == '/dev1/plant'
+
+
+# --------------------------------------------------------------------------------------------
+# lockstep
+# --------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize('executor', ['events', 'single'])
+def test_measured_subset_and_stamps(executor):
+    """measurement carries x1, x3 only; true_state x1..x4; σ_v = 0 so measurement equals
+    true_state's x1, x3 exactly; stamps (and /clock) are k·dt in exact nanoseconds."""
+    with ros_loop(executor) as lp:
+        plant = lp.plant(duration=0.2)
+        ctrl = lp.controller(lambda c, s, y: 0.2)
+        assert lp.spin_until(lambda: plant.finished), 'lockstep run did not finish'
+        assert plant.finish_reason == 'duration' and plant.misses == 0
+        lp.spin_for(0.1)          # let the last true_state/clock messages arrive
+    stamps = [m[0] for m in ctrl.meas]
+    assert stamps == [k * 10_000_000 for k in range(20)], stamps
+    assert sorted(ctrl.true) == stamps and ctrl.clock[:20] == stamps
+    for stamp, names, pos, _ in ctrl.meas:
+        tnames, tpos = ctrl.true[stamp]
+        assert names == ['x1', 'x3'] and len(pos) == 2
+        assert tnames == ['x1', 'x2', 'x3', 'x4'] and len(tpos) == 4
+        assert pos == [tpos[0], tpos[2]]
+    assert abs(plant.sim.t - 0.2) <= 1e-12 and plant.sim.k == 20
+    assert plant.u == 0.2
+
+
+NOISY = dict(sigma_w=0.05, sigma_v=0.02, dropout=0.1, duration=1.0)
+
+
+def lockstep_run(seed):
+    with ros_loop() as lp:
+        plant = lp.plant(seed=seed, **NOISY)
+        ctrl = lp.controller(feedback)
+        assert lp.spin_until(lambda: plant.finished), 'lockstep run did not finish'
+        lp.spin_for(0.05)
+        twin_xs, twin_final = offline_twin(plant, ctrl.sent)
+        result = dict(true={s: tuple(p) for s, (_, p) in ctrl.true.items()},
+                      meas=[(s, tuple(p)) for s, _, p, _ in ctrl.meas],
+                      sent=dict(ctrl.sent), final=plant.sim.x.copy(), misses=plant.misses,
+                      reason=plant.finish_reason, twin=(twin_xs, twin_final))
+    return result
+
+
+def test_lockstep_determinism():
+    """Same seed: bit-identical trajectories, measurements and commands over two runs;
+    different seed: different. The node's trajectory is also bit-identical to an offline
+    PlantSimulator fed the commands the controller sent (each sample stepped once, with the
+    answer to that sample, held over dropped samples)."""
+    a, b, c = lockstep_run(3), lockstep_run(3), lockstep_run(4)
+    for r in (a, b, c):
+        assert r['reason'] == 'duration' and r['misses'] == 0
+        assert len(r['true']) == 100, len(r['true'])
+        assert 75 <= len(r['meas']) < 100, 'dropout 0.1 drops some samples'
+    assert a['true'] == b['true'] and a['meas'] == b['meas'] and a['sent'] == b['sent']
+    assert np.array_equal(a['final'], b['final'])
+    assert a['true'] != c['true'] and a['meas'] != c['meas']
+    assert np.max(np.abs(a['final'] - c['final'])) > 1e-4
+    for r in (a, c):
+        twin_xs, twin_final = r['twin']
+        assert [s for s, _ in twin_xs] == sorted(r['true'])
+        for s, x in twin_xs:
+            assert np.array_equal(x, r['true'][s]), s
+        assert np.array_equal(twin_final, r['final'])
+
+
+def test_lockstep_long_dropout_run(loop):
+    """dropout 0.99, seed 1: 605 consecutive lost samples (checked offline) are stepped over
+    without an answer and without exhausting the stack (regression: lockstep recursed
+    _publish_sample → _advance once per lost sample → RecursionError)."""
+    noise, run, longest = NoiseModel(4, 2, dropout=0.99, seed=1), 0, 0
+    for _ in range(4500):
+        run = run + 1 if noise.draw()[2] else 0
+        longest = max(longest, run)
+    assert longest >= 550, f'seed 1 no longer has a long dropout run ({longest})'
+    plant = loop.plant(dropout=0.99, seed=1, substeps=1, duration=45.0)
+    ctrl = loop.controller(lambda c, s, y: 0.1)
+    assert loop.spin_until(lambda: plant.finished, 60.0)
+    assert plant.finish_reason == 'duration' and plant.sim.k == 4500 and plant.misses == 0
+    assert 10 <= len(ctrl.meas) <= 120, len(ctrl.meas)
+
+
+def test_lockstep_timeout_holds_last_command(loop):
+    """A controller that answers only sample 0 (u = 0.7): the plant waits lockstep_timeout,
+    counts a miss per sample and steps with u = 0.7 held; the trajectory equals the offline
+    twin with u = 0.7 throughout. A valid runtime change of lockstep_timeout is taken."""
+    plant = loop.plant(duration=0.2, lockstep_timeout=0.05)
+    ctrl = loop.controller(lambda c, s, y: 0.7 if s == 0 else None)
+    assert loop.spin_until(lambda: len(ctrl.meas) >= 5)
+    res = plant.set_parameters([Parameter('lockstep_timeout', value=0.03)])[0]
+    assert res.successful, res.reason
+    assert loop.spin_until(lambda: plant.finished, 20.0)
+    assert plant.finish_reason == 'duration'
+    assert plant.misses == 19, plant.misses          # samples 1..19 unanswered
+    assert plant.u == 0.7
+    assert plant.params.values['lockstep_timeout'] == 0.03
+    _, final = offline_twin(plant, {0: 0.7})
+    assert np.array_equal(final, plant.sim.x)
+
+
+# --------------------------------------------------------------------------------------------
+# realtime
+# --------------------------------------------------------------------------------------------
+
+def test_realtime_rate(loop):
+    """rate 100 Hz: measurements arrive at 60..130 Hz over 1.5 s of wall time (generous
+    bound for a loaded machine), with consecutive sample stamps."""
+    plant = loop.plant(mode='realtime', rate=100.0, duration=0.0)
+    ctrl = loop.controller(lambda c, s, y: 0.1)
+    assert loop.spin_until(lambda: len(ctrl.meas) >= 1, 10.0), 'realtime plant never started'
+    loop.spin_for(1.5)
+    t = [m[3] for m in ctrl.meas]
+    rate = (len(t) - 1) / (t[-1] - t[0])
+    assert 60.0 <= rate <= 130.0, f'realtime rate {rate:.1f} Hz for 100 Hz'
+    stamps = [m[0] for m in ctrl.meas]
+    assert stamps == [stamps[0] + k * 10_000_000 for k in range(len(stamps))]
+    assert not plant.finished and plant.u == 0.1
+
+
+# --------------------------------------------------------------------------------------------
+# bad input
+# --------------------------------------------------------------------------------------------
+
+def test_bad_commands_rejected_and_counted(loop):
+    """At sample 5 the controller sends only bad commands: NaN, Inf, 2 efforts for 1 name,
+    no effort, wrong name, duplicate names, stale / duplicate / future stamps. All are
+    rejected and counted by reason; the plant holds the last good command (u_4), times out
+    once, and goes on; the trajectory is the offline twin's with u_5 = u_4."""
+    plant = loop.plant(duration=0.2, lockstep_timeout=0.3)
+    seen_u = {}
+    ms = 10_000_000
+
+    def policy(c, stamp, y):
+        k = stamp // ms
+        seen_u[k] = plant.u                  # the command the plant holds at this sample
+        if k != 5:
+            return 0.1 + 0.01 * k
+        c.send(stamp, [math.nan])
+        c.send(stamp, [math.inf])
+        c.send(stamp, [1.0, 2.0])
+        c.send(stamp, [])
+        c.send(stamp, [1.0], names=['current'])
+        c.send(stamp, [1.0, 1.0], names=['voltage', 'voltage'])
+        c.send(3 * ms, [9.0])                # older than the last accepted (4 ms·10)
+        c.send(4 * ms, [9.0])                # the last accepted stamp again
+        c.send(6 * ms, [9.0])                # ahead of the current sample
+        return None
+
+    ctrl = loop.controller(policy)
+    assert loop.spin_until(lambda: plant.finished, 20.0)
+    loop.spin_for(0.1)
+    assert plant.finish_reason == 'duration' and plant.sim.k == 20, 'node kept running'
+    assert dict(plant.rejections.counts) == {'non_finite': 2, 'size': 2, 'names': 2,
+                                             'stale': 1, 'duplicate': 1, 'future': 1}
+    assert plant.rejections.total == 9
+    assert plant.misses == 1
+    assert seen_u[6] == pytest.approx(0.14, abs=0), 'last good command (u_4) held'
+    assert plant.u == 0.1 + 0.01 * 19
+    _, final = offline_twin(plant, ctrl.sent)
+    assert 5 * ms not in ctrl.sent and np.array_equal(final, plant.sim.x)
+    last = ctrl.diag[-1].status[0]
+    values = {kv.key: kv.value for kv in last.values}
+    assert values['rejected_inputs'] == '9' and values['rejected.non_finite'] == '2'
+    assert values['command_misses'] == '1'
+
+
+# --------------------------------------------------------------------------------------------
+# parameters
+# --------------------------------------------------------------------------------------------
+
+INVALID = [('dt', -0.01), ('dt', 0.0), ('k', 0.0), ('dropout', 1.5), ('sigma_v', -1.0),
+           ('substeps', 0), ('sigma_w', math.nan), ('disturbance_bias', [0.0, 1.0])]
+READ_ONLY = [('model', 'microactuator'), ('measured', ['x1']), ('seed', 5),
+             ('mode', 'realtime'), ('initial_state', [0.0, 0.0, 0.0, 0.0])]
+
+
+def test_invalid_parameter_changes_refused_loop_keeps_running(loop):
+    """Each invalid value (what `ros2 param set` ends in) → successful False with a reason
+    naming the parameter; the old value stays (parameter, committed values, simulator); a
+    batch with one bad value is refused whole; the loop keeps running."""
+    plant = loop.plant(duration=0.0, sigma_v=0.01)
+    ctrl = loop.controller(feedback)
+    assert loop.spin_until(lambda: len(ctrl.meas) >= 20)
+    before = {n: plant.get_parameter(n).value for n, _ in INVALID + READ_ONLY}
+    committed = dict(plant.params.values)
+    sim_state = (plant.sim.dt, plant.sim.substeps, plant.sim.model.params, plant.sim.noise.dropout,
+                 plant.sim.noise.sigma_v, plant.sim.noise.sigma_w, plant.sim.bias.tolist())
+    for name, value in INVALID:
+        res = plant.set_parameters([Parameter(name, value=value)])[0]
+        assert not res.successful, (name, value)
+        assert name in res.reason, (name, res.reason)
+    for name, value in READ_ONLY:
+        res = plant.set_parameters([Parameter(name, value=value)])[0]
+        assert not res.successful and 'read-only' in res.reason, (name, res.reason)
+    res = plant.set_parameters_atomically([Parameter('sigma_v', value=0.2),
+                                           Parameter('k', value=0.0)])
+    assert not res.successful and 'k' in res.reason
+    after = {n: plant.get_parameter(n).value for n, _ in INVALID + READ_ONLY}
+    assert after == before
+    assert plant.params.values == committed
+    assert sim_state == (plant.sim.dt, plant.sim.substeps, plant.sim.model.params,
+                         plant.sim.noise.dropout, plant.sim.noise.sigma_v,
+                         plant.sim.noise.sigma_w, plant.sim.bias.tolist())
+    n = len(ctrl.meas)
+    assert loop.spin_until(lambda: len(ctrl.meas) >= n + 20), 'loop stopped after refusals'
+    assert not plant.finished and plant.misses == 0
+
+
+def test_valid_runtime_sigma_v_change(loop):
+    """σ_v 0 → 0.5 at runtime: residuals measurement − true_state are exactly 0 before and
+    exactly 0.5·v_k after (v_k the seeded standard normals, 1e-12), switching once."""
+    plant = loop.plant(duration=1.0, sigma_v=0.0, seed=5)
+    ctrl = loop.controller(feedback)
+    assert loop.spin_until(lambda: len(ctrl.meas) >= 30)
+    res = plant.set_parameters([Parameter('sigma_v', value=0.5)])[0]
+    assert res.successful, res.reason
+    assert plant.get_parameter('sigma_v').value == 0.5 and plant.sim.noise.sigma_v == 0.5
+    assert loop.spin_until(lambda: plant.finished)
+    loop.spin_for(0.05)
+    ref = NoiseModel(4, 2, sigma_v=1.0, seed=5)      # draw k is sample k's noise
+    normals = [ref.draw()[1] for _ in range(100)]
+    kinds = []
+    for stamp, _, pos, _ in ctrl.meas:
+        k = stamp // 10_000_000
+        _, tpos = ctrl.true[stamp]
+        r = np.array(pos) - np.array(tpos)[[0, 2]]
+        if np.all(r == 0.0):
+            kinds.append(0)
+        else:
+            assert np.allclose(r, 0.5 * normals[k], rtol=0, atol=1e-12), (k, r)
+            kinds.append(1)
+    assert kinds == sorted(kinds), 'one switch from noise-free to σ_v = 0.5'
+    assert kinds.count(0) >= 30 and kinds.count(1) >= 30, kinds
+
+
+# --------------------------------------------------------------------------------------------
+# microactuator contact
+# --------------------------------------------------------------------------------------------
+
+def test_microactuator_contact_ends_run(loop):
+    """u = 3 (3 × pull-in) drives the plates into contact: finish_reason 'contact', finished,
+    state finite with x ≥ 1, an ERROR diagnostic with contact True; no exception."""
+    plant = loop.plant(model='microactuator', initial_state=[0.0, 0.0, 0.0], dt=0.05,
+                       duration=0.0)
+    ctrl = loop.controller(lambda c, s, y: 3.0)
+    assert loop.spin_until(lambda: plant.finished, 30.0), 'no contact'
+    loop.spin_for(0.1)
+    assert plant.finish_reason == 'contact'
+    assert np.all(np.isfinite(plant.sim.x)) and plant.sim.x[0] >= 1.0
+    assert all(m[1] == ['x'] for m in ctrl.meas) and len(ctrl.meas) > 5
+    assert all(names == ['x', 'v', 'q'] for names, _ in ctrl.true.values())
+    last = ctrl.diag[-1].status[0]
+    values = {kv.key: kv.value for kv in last.values}
+    assert last.level == DiagnosticStatus.ERROR and values['contact'] == 'True'
+    assert last.message == 'contact'
+    n = len(ctrl.meas)
+    loop.spin_for(0.2)
+    assert len(ctrl.meas) == n, 'no samples after contact'
+
+
+# --------------------------------------------------------------------------------------------
+# process entry
+# --------------------------------------------------------------------------------------------
+
+def proc_env():
+    env = dict(os.environ)
+    env['PYTHONPATH'] = REPO + os.pathsep + env.get('PYTHONPATH', '')
+    env['ROS_DOMAIN_ID'] = str(DOMAIN_ID)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    return env
+
+
+def run_plant(tmp_path, yaml_text, timeout=60):
+    path = tmp_path / 'BAD.yaml'
+    path.write_text(yaml_text)
+    p = subprocess.run([sys.executable, '-m', 'mems_sim.plant_node', '--ros-args',
+                        '--params-file', str(path)], env=proc_env(), cwd=str(tmp_path),
+                       capture_output=True, text=True, timeout=timeout)
+    return p, path
+
+
+def assert_clean_error(p, *needles):
+    assert p.returncode != 0, p
+    assert 'Traceback' not in p.stderr, p.stderr
+    lines = [ln for ln in p.stderr.splitlines() if ln.startswith('error:')]
+    assert len(lines) == 1, p.stderr
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+
+
+@pytest.mark.parametrize('text', ['plant: [unclosed\n', 'plant: {a: 1\n'])
+def test_malformed_yaml_clean_error(tmp_path, text):
+    p, path = run_plant(tmp_path, text)
+    assert_clean_error(p, str(path))
+    assert 'yaml' in p.stderr.lower()
+
+
+def test_missing_params_file_clean_error(tmp_path):
+    p = subprocess.run([sys.executable, '-m', 'mems_sim.plant_node', '--ros-args',
+                        '--params-file', str(tmp_path / 'nothere.yaml')], env=proc_env(),
+                       capture_output=True, text=True, timeout=60)
+    assert_clean_error(p, 'nothere.yaml')
+
+
+@pytest.mark.parametrize('body,needles', [
+    ('    bogus: 1.0\n', ['unknown parameter', 'bogus']),
+    ('    model: nosuch\n', ['nosuch']),
+    ('    sigma_v: -1.0\n', ['sigma_v']),
+    ('    k: 0.0\n', ['k must be non-zero']),
+    ('    initial_state: [1.0, 0.0]\n', ['initial state']),
+    ('    mode: fast\n', ['mode']),
+    ('    dt: -1.0\n', ['dt']),
+    ('    dropout: 1.5\n', ['dropout']),
+])
+def test_bad_parameter_file_clean_error(tmp_path, body, needles):
+    p, _ = run_plant(tmp_path, 'plant:\n  ros__parameters:\n' + body)
+    assert_clean_error(p, *needles)
+
+
+@pytest.mark.parametrize('sig,mode', [(signal.SIGTERM, 'lockstep'), (signal.SIGINT, 'realtime'),
+                                      (signal.SIGTERM, 'realtime')])
+def test_signal_ends_running_plant_cleanly(sig, mode):
+    """A plant process looping with an in-process controller: SIGTERM/SIGINT → exit 0, no
+    traceback."""
+    proc = subprocess.Popen([sys.executable, '-m', 'mems_sim.plant_node', '--ros-args',
+                             '-p', f'mode:={mode}', '-p', 'start_delay:=0.05',
+                             '-r', '__node:=plant_proc'],
+                            env=proc_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        with ros_loop() as lp:
+            ctrl = lp.controller(lambda c, s, y: 0.1, name='proc_controller')
+            assert lp.spin_until(lambda: len(ctrl.meas) >= 20 or proc.poll() is not None,
+                                 30.0), 'plant process did not start looping'
+            assert proc.poll() is None, proc.communicate()
+            proc.send_signal(sig)
+            out, err = proc.communicate(timeout=15)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, (proc.returncode, err)
+    assert 'Traceback' not in err, err
