@@ -11,7 +11,6 @@ No rclpy.  Usage: python scripts/bench_riccati.py [--n 2000] [--seed 1]
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 import time

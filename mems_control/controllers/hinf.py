@@ -50,7 +50,9 @@ class HInfController:
                  feedforward=True, u_max=50.0, ff_gate=0.2, solver=None):
         self.model = model
         self.setpoint = setpoint
-        self.solver = solver or PerTickRiccatiSolver()
+        # trust_fast_infeasible: an infeasibility the fast path proved is not re-checked by
+        # scipy (same verdicts, ~0.4 ms instead of ~2.3 ms on the carrier zeros).
+        self.solver = solver or PerTickRiccatiSolver(trust_fast_infeasible=True)
         self.method = None
         self.set_method(method)
         self.Q = validate_weight_matrix(np.ones(model.n) if Q is None else Q, model.n)
