@@ -7,8 +7,9 @@
 Runs ζ ∈ {0.1, 1, 3} × r_e ∈ {1, 3} with `mems_control.actuator_loop.DEFAULTS` (one
 configuration for all six cases), then r_e = 0.1 with `RE_SMALL_CONFIG`, and prints per case
 the steady RMS error per step (second half of each step), relative overshoot, max |u|, RMS
-estimation error of v (whole run) and contact. Acceptance: no contact; steady RMS per step
-≤ 2e-3 (r_e = 1), ≤ 1.5e-2 (r_e = 3). `--scenarios` also runs the five chapter-like
+estimation error of v (whole run, and over the steps' second halves), of q (second halves;
+q̂ uses the nominal ζ̂ = 1 of the observer) and contact. Acceptance: no contact; steady RMS
+per step ≤ 2e-3 (r_e = 1), ≤ 1.5e-2 (r_e = 3). `--scenarios` also runs the five chapter-like
 scenarios of `SCENARIOS` at ζ = 1, r_e = 1.
 """
 import argparse
@@ -52,7 +53,8 @@ def main(argv=None):
         results = list(ex.map(_job, jobs))
     ok_all = True
     hdr = (f'{"case":10s} {"zeta":>5s} {"r_e":>4s} | {"steady RMS per step":^30s} | '
-           f'{"overshoot per step":^20s} | {"max|u|":>6s} | {"RMS v_est":>9s} | contact | pass')
+           f'{"overshoot per step":^20s} | {"max|u|":>6s} | {"RMS v_est":>9s} | '
+           f'{"v_est ss":>9s} | {"q_est ss":>9s} | contact | pass')
     print(hdr)
     print('-' * len(hdr))
     for r in results:
@@ -63,7 +65,8 @@ def main(argv=None):
         rms = ' '.join(f'{v:9.2e}' for v in r['steady_rms'])
         osh = ' '.join(f'{v:6.3f}' for v in r['overshoot'])
         print(f'{r["label"][:10]:10s} {r["zeta"]:5.1f} {r["r_e"]:4.1f} | {rms:30s} | {osh:20s} | '
-              f'{r["max_abs_u"]:6.3f} | {r["rms_v_est"]:9.2e} | {str(r["contact"]):7s} | '
+              f'{r["max_abs_u"]:6.3f} | {r["rms_v_est"]:9.2e} | {r["rms_v_est_steady"]:9.2e} | '
+              f'{r["rms_q_est_steady"]:9.2e} | {str(r["contact"]):7s} | '
               f'{"ok" if ok else "FAIL"}')
     print(f'\nacceptance grid: {"PASS" if ok_all else "FAIL"}')
     if a.json:
