@@ -1,0 +1,16 @@
+# Test 3: descending staircase 0.7 -> 0.5 -> 0.2.
+# Overlay on microactuator.yaml (with ros2 run: --params-file microactuator.yaml first).
+mems_run:
+  ros__parameters:
+    base: microactuator.yaml
+plant:
+  ros__parameters:
+    duration: 90.0
+estimator:
+  ros__parameters:
+    reference:
+      levels: [0.7, 0.5, 0.2]
+controller:
+  ros__parameters:
+    reference:
+      levels: [0.7, 0.5, 0.2]

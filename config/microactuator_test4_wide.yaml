@@ -1,0 +1,16 @@
+# Test 4: wide staircase 0.3 -> 0.6 -> 0.4 -> 0.8.
+# Overlay on microactuator.yaml (with ros2 run: --params-file microactuator.yaml first).
+mems_run:
+  ros__parameters:
+    base: microactuator.yaml
+plant:
+  ros__parameters:
+    duration: 120.0
+estimator:
+  ros__parameters:
+    reference:
+      levels: [0.3, 0.6, 0.4, 0.8]
+controller:
+  ros__parameters:
+    reference:
+      levels: [0.3, 0.6, 0.4, 0.8]
