@@ -23,6 +23,8 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- rosbags (bag writing/reading) has no rosdep key: pip install rosbags (README) -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -16,7 +16,7 @@ setup(
     ],
     # The ROS client libraries are deliberately not listed: on a Jazzy install they come from
     # the system, in a virtual environment from requirements-ros.txt (PyPI wheels).
-    install_requires=['numpy', 'scipy', 'PyYAML'],
+    install_requires=['numpy', 'scipy', 'PyYAML', 'rosbags', 'matplotlib'],
     python_requires='>=3.10',
     zip_safe=True,
     maintainer='mems_control developers',
@@ -28,6 +28,7 @@ setup(
             'mems_plant = mems_sim.plant_node:main',
             'mems_estimator = mems_control.nodes.estimator_node:main',
             'mems_controller = mems_control.nodes.controller_node:main',
+            'mems_recorder = mems_control.nodes.recorder_node:main',
             'mems = mems_control.cli.main:main',
         ],
     },

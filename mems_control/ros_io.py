@@ -47,17 +47,22 @@ def read_joint_state(msg, names, field='position'):
     Rejects with a reason: unknown or missing names ('names'), array length different from the
     name list ('size'), non-finite values ('non_finite').
     """
-    values = getattr(msg, field)
-    if len(values) != len(msg.name):
-        raise InputRejected('size', f'{len(msg.name)} names but {len(values)} {field} values')
-    if list(msg.name) == list(names):
+    return values_by_name(msg.name, getattr(msg, field), names, field)
+
+
+def values_by_name(msg_names, values, names, field='position'):
+    """`values` (a message's `field`, listed for `msg_names`) in the order of `names`,
+    validated: the rejections of `read_joint_state` (also used on raw CDR, `fast_io`)."""
+    if len(values) != len(msg_names):
+        raise InputRejected('size', f'{len(msg_names)} names but {len(values)} {field} values')
+    if tuple(msg_names) == tuple(names):
         arr = np.array(values, dtype=float)
     else:
-        index = {nm: i for i, nm in enumerate(msg.name)}
-        if len(index) != len(msg.name) or set(index) != set(names):
-            raise InputRejected('names', f'expected names {list(names)}, got {list(msg.name)}')
+        index = {nm: i for i, nm in enumerate(msg_names)}
+        if len(index) != len(msg_names) or set(index) != set(names):
+            raise InputRejected('names', f'expected names {list(names)}, got {list(msg_names)}')
         arr = np.array([values[index[nm]] for nm in names], dtype=float)
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise InputRejected('non_finite', f'{field} {arr.tolist()}')
     return arr
 

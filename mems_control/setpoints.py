@@ -57,12 +57,21 @@ class Reference:
 
     def derivatives(self, t):
         """[y, ẏ, ÿ, y⁽³⁾, y⁽⁴⁾] at τ = t."""
-        d = np.zeros(5)
-        d[0] = self.offset
+        # Python floats, term by term in the order of the array form
+        # d += a·[s, ωc, −ω²s, −ω³c, ω⁴s] (same rounding, no numpy temporaries)
+        d0, d1, d2, d3, d4 = self.offset, 0.0, 0.0, 0.0, 0.0
         for a, w, phi in self.sines:
+            a, w, phi = float(a), float(w), float(phi)
             arg = w * t + phi
             s, c = math.sin(arg), math.cos(arg)
-            d += a * np.array([s, w * c, -w * w * s, -w ** 3 * c, w ** 4 * s])
+            d0 += a * s
+            d1 += a * (w * c)
+            d2 += a * (-w * w * s)
+            d3 += a * (-w ** 3 * c)
+            d4 += a * (w ** 4 * s)
+        d = np.array([d0, d1, d2, d3, d4])
+        if not self.steps:
+            return d
         prev = self.offset
         T = self.transition
         for t0, level in self.steps:
@@ -87,6 +96,8 @@ class FlatSetpoint:
     def at(self, t):
         """(x_d, b·u_d): desired state (6.126) and the input term of x4' that holds it (6.127)."""
         y = self.reference.derivatives(t)
+        if hasattr(y, 'tolist'):
+            y = y.tolist()            # Python floats: the same arithmetic, ~3× cheaper
         return self.model.flat_to_state(y), self.model.flat_to_input(y, t)
 
 

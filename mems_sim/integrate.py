@@ -31,6 +31,41 @@ def rk4_integrate(rhs, t, x, u, dt, substeps, stop=None):
     return t + dt, x, None
 
 
+def integrate_period(model, t, x, u, dt, substeps, d=None, stop=None):
+    """One control period of ẋ = model.rhs(t, x, u) (+ d, a constant force) with RK4.
+
+    Same contract and result as `rk4_integrate` (bit for bit): returns (t, x, reason). Uses
+    the model's scalar fast path `model.rk4_period` when it has one (Python floats, no numpy
+    temporaries: ~20× faster for a 4-state model) and `stop` is None or the model's own
+    `in_contact`; any sub-step event (non-finite state, contact) redoes the period on the
+    generic path, which reports it. `FAST_PATH = False` (module attribute) forces the generic
+    path, for comparisons.
+    """
+    fast = getattr(model, 'rk4_period', None) if FAST_PATH else None
+    if fast is not None:
+        contact = getattr(model, 'in_contact', None)
+        if stop is None or stop is contact:
+            try:
+                if stop is None:
+                    x_new = fast(t, x, u, dt, substeps, d)
+                else:
+                    x_new = fast(t, x, u, dt, substeps, d, contact=True)
+            except (OverflowError, ZeroDivisionError):  # float ** raises where numpy gives inf
+                x_new = None
+            if x_new is not None:
+                return t + dt, np.array(x_new), None
+    if d is None:
+        rhs = model.rhs
+    else:
+        def rhs(t_, x_, u_):
+            return model.rhs(t_, x_, u_) + d
+    return rk4_integrate(rhs, t, x, u, dt, substeps, stop)
+
+
+#: use the models' scalar RK4 (`rk4_period`) where they have one
+FAST_PATH = True
+
+
 @dataclasses.dataclass
 class NoiseModel:
     """Seeded process disturbance and measurement noise.

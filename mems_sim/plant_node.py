@@ -7,15 +7,21 @@ Modes: `lockstep` publishes sample k, waits for the command whose stamp equals s
 then steps (after `lockstep_timeout` wall seconds it holds the last command, counts a miss and
 steps anyway); `realtime` steps on a wall timer at `rate` Hz with the latest command.
 """
+import json
+import os
+import resource
+import time
+
 import numpy as np
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from mems_control import fast_io
+from mems_control.latency import LatencyStats
 from mems_control.nodes.base import ERROR, OK, LoopNode, model_from_values, model_param_specs
 from mems_control.nodes.runtime import main_for
 from mems_control.params import Param
-from mems_control.ros_io import (InputRejected, joint_state, ns_to_stamp, read_joint_state,
-                                 stamp_to_ns)
+from mems_control.ros_io import InputRejected, ns_to_stamp
 from mems_sim.models import MODELS
 from mems_sim.simulator import PlantSimulator
 
@@ -54,8 +60,13 @@ def plant_params(model_name):
               hi=60.0, read_only=True),
         Param('reliable', True, 'Reliable QoS on the loop topics (else best effort).', 'bool',
               read_only=True),
+        Param('qos_depth', 10, 'History depth (keep last) of the loop topics.', 'int', lo=1,
+              hi=100000, read_only=True),
         Param('diagnostics_period', 1.0, 'Wall seconds between /diagnostics messages.',
               lo=0.01, hi=3600.0, read_only=True),
+        Param('stats_file', '', 'If set: write a JSON timing summary (rate, ticks answered in '
+              'time, sense-to-actuate latency) to this path when the node is destroyed.',
+              'str', read_only=True),
     ]
 
 
@@ -73,7 +84,11 @@ class PlantNode(LoopNode):
         self.pub_true = self.create_publisher(JointState, 'true_state', qos)
         self.pub_clock = self.create_publisher(Clock, '/clock', 10)
         self.sub_cmd = self.create_subscription(JointState, 'voltage_command', self._on_command,
-                                                qos)
+                                                qos, raw=fast_io.raw())
+        # CDR bytes in and out on the loop topics (fast_io): no Python message objects
+        self._write_meas = fast_io.writer(self.sim.measured)
+        self._write_true = fast_io.writer(self.sim.model.state_names)
+        self._read_cmd = fast_io.reader(COMMAND_NAMES, 'effort')
         self.u = 0.0                  # held command
         self.waiting_ns = None        # lockstep: stamp whose answer we wait for
         self.answered_ns = -1         # newest sample stamp a command answered
@@ -84,6 +99,12 @@ class PlantNode(LoopNode):
         self.lockstep = v['mode'] == 'lockstep'
         self._wait_timer = None
         self._tick_timer = None
+        # timing: wall time each measurement was published, sense→actuate latency histogram
+        self.latency = LatencyStats()
+        self._sent_wall = {}          # stamp -> monotonic ns of its measurement's publication
+        self.ticks = 0                # realtime timer ticks after sample 0
+        self.wall_start_ns = None     # monotonic ns of sample 0
+        self.wall_last_ns = None      # monotonic ns of the last sample published
         if self.lockstep:
             self._wait_timer = self.create_timer(v['lockstep_timeout'], self._on_timeout)
             self._wait_timer.cancel()
@@ -153,11 +174,19 @@ class PlantNode(LoopNode):
             sim = self.sim
             t_ns = sim.t_ns
             stamp = ns_to_stamp(t_ns)
-            self.pub_clock.publish(Clock(clock=stamp))
-            self.pub_true.publish(joint_state(sim.model.state_names, t_ns, sim.x))
             y = sim.measure()
-            if y is not None:
-                self.pub_meas.publish(joint_state(sim.measured, t_ns, y))
+            now = time.monotonic_ns()
+            if self.wall_start_ns is None:
+                self.wall_start_ns = now
+            self.wall_last_ns = now
+            if y is not None:         # the measurement first: it starts the loop's latency
+                self.pub_meas.publish(self._write_meas(t_ns, y))
+                sent = self._sent_wall
+                sent[t_ns] = now
+                if len(sent) > 64:
+                    del sent[next(iter(sent))]
+            self.pub_true.publish(self._write_true(t_ns, sim.x))
+            self.pub_clock.publish(Clock(clock=stamp))
             if not self.lockstep:
                 return
             if y is not None:
@@ -202,14 +231,16 @@ class PlantNode(LoopNode):
 
     def _on_command(self, msg):
         try:
-            u = read_joint_state(msg, COMMAND_NAMES, 'effort')
-            stamp = stamp_to_ns(msg.header.stamp)
+            stamp, u = self._read_cmd(msg)
             self.check_stamp(stamp)
             if stamp > self.sim.t_ns:
                 raise InputRejected('future', f'stamp {stamp} ahead of sample {self.sim.t_ns}')
         except InputRejected as exc:
             self.rejections.reject('voltage_command', exc)
             return
+        sent = self._sent_wall.pop(stamp, None)
+        if sent is not None:
+            self.latency.add(time.monotonic_ns() - sent)
         self.u = float(u[0])
         self.last_stamp_ns = stamp
         self.answered_ns = stamp
@@ -236,6 +267,7 @@ class PlantNode(LoopNode):
     def _on_tick(self):
         if self.finished:
             return
+        self.ticks += 1
         if self.answered_ns < self.sim.t_ns:
             self.misses += 1          # the last sample was not answered before this tick
         self._advance()
@@ -245,9 +277,53 @@ class PlantNode(LoopNode):
         message = 'running' if self.started and not self.finished else (
             self.finish_reason or 'waiting for the loop to connect')
         level = ERROR if self.finish_reason in ('contact', 'non_finite') else OK
+        lat = self.latency
         return level, message, {'t': sim.t, 'samples': sim.k, 'u': self.u,
                                 'command_misses': self.misses,
-                                'contact': self.finish_reason == 'contact'}
+                                'contact': self.finish_reason == 'contact',
+                                'latency_p50_us': lat.percentile_us(50),
+                                'latency_p99_us': lat.percentile_us(99),
+                                'latency_max_us': lat.max_ns / 1000.0,
+                                'answered': lat.count}
+
+    def timing_summary(self):
+        """Rate, ticks answered in time and sense→actuate latency, as a JSON-able dict."""
+        v = self.params.values
+        wall = None
+        if self.wall_start_ns is not None and self.wall_last_ns > self.wall_start_ns:
+            wall = (self.wall_last_ns - self.wall_start_ns) * 1e-9
+        samples = self.sim.k
+        in_time = None
+        if not self.lockstep and self.ticks:
+            in_time = 1.0 - self.misses / self.ticks
+        usage = resource.getrusage(resource.RUSAGE_SELF)
+        return {
+            'mode': v['mode'], 'rate_hz': v['rate'], 'reliable': v['reliable'],
+            'qos_depth': v['qos_depth'], 'samples': samples, 'ticks': self.ticks,
+            'command_misses': self.misses, 'in_time_fraction': in_time,
+            'wall_time_s': wall,
+            'achieved_rate_hz': samples / wall if wall else None,
+            'latency': self.latency.summary(),
+            'cpu_s': usage.ru_utime + usage.ru_stime, 'max_rss_kb': usage.ru_maxrss,
+            'finish_reason': self.finish_reason,
+        }
+
+    def write_stats(self, path=None):
+        path = path or self.params.values['stats_file']
+        if not path:
+            return
+        tmp = f'{path}.tmp{os.getpid()}'
+        with open(tmp, 'w', encoding='utf-8') as fh:
+            json.dump(self.timing_summary(), fh, indent=2)
+        os.replace(tmp, path)
+
+    def destroy_node(self):
+        if getattr(self, 'sim', None) is not None and getattr(self, 'params', None) is not None:
+            try:
+                self.write_stats()
+            except OSError as exc:
+                self.get_logger().error(f'cannot write stats_file: {exc}')
+        return super().destroy_node()
 
 
 def main(argv=None):

@@ -5,7 +5,7 @@ dt may change between samples.
 """
 import numpy as np
 
-from mems_sim.integrate import NoiseModel, rk4_integrate
+from mems_sim.integrate import NoiseModel, integrate_period
 
 
 class PlantSimulator:
@@ -63,13 +63,8 @@ class PlantSimulator:
         if self.stopped:
             return self.stopped
         d = self._w + self.bias
-        model = self.model
-
-        def rhs(t, x, u_):
-            return model.rhs(t, x, u_) + d
-
-        t_end, x, reason = rk4_integrate(rhs, self.t, self.x, float(u), self.dt,
-                                         self.substeps, self._stop)
+        t_end, x, reason = integrate_period(self.model, self.t, self.x, float(u), self.dt,
+                                            self.substeps, d, self._stop)
         self.x = x
         if reason:
             # the event's sub-step time (the time of the returned state), not the period start

@@ -190,7 +190,9 @@ def test_three_processes_complete_a_short_scenario(tmp_path):
     ex.add_node(node)
     try:
         for name, mod in mods.items():
-            extra = ['-p', 'duration:=3.0'] if name == 'plant' else []
+            # start_delay: time for this listener to discover the nodes before sample 0
+            extra = (['-p', 'duration:=3.0', '-p', 'start_delay:=1.5'] if name == 'plant'
+                     else [])
             procs[name] = subprocess.Popen(
                 [sys.executable, '-m', mod, '--ros-args', '--params-file', params_file,
                  *extra], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -1,7 +1,9 @@
 """`mems run SCENARIO`: plant, estimator and controller nodes in one process on one executor.
 
 The nodes talk over their topics exactly as separate processes would; the run folder gets the
-merged parameters (`params.yaml`, usable with `--params-file`) and `metrics.json`.
+merged parameters (`params.yaml`, usable with `--params-file`) and `metrics.json`, and (unless
+--no-record) the rosbag2 bag `bag/` written by a `recorder` node in the same loop and the
+figures and `bag_metrics.json` of `mems report` drawn from it.
 """
 import json
 import os
@@ -16,6 +18,7 @@ from mems_control.nodes.runtime import StopFlag, make_executor
 
 
 NODES = ('plant', 'estimator', 'controller')
+BAG_DIR = 'bag'       # the run folder's rosbag2 bag
 
 
 def apply_overrides(params, assignments):
@@ -87,7 +90,8 @@ class LoopSession:
     tests drive it step by step (and call the nodes' parameter services in between).
     """
 
-    def __init__(self, params, params_path, executor='events', extra_nodes=()):
+    def __init__(self, params, params_path, executor='events', extra_nodes=(), bag_path=None,
+                 storage='mcap'):
         import rclpy
         from rclpy.signals import SignalHandlerOptions
 
@@ -107,9 +111,19 @@ class LoopSession:
             self.estimator = EstimatorNode(context=self.context)
             self.controller = ControllerNode(context=self.context)
             self.collector = RunCollector(self.plant.sim.model.state_names,
+                                          estimate_names=self.estimator.state_names,
                                           context=self.context,
                                           reliable=self.plant.params.values['reliable'])
             self.nodes = [self.plant, self.estimator, self.controller, self.collector]
+            self.recorder = None
+            if bag_path:      # the `recorder` node: every §5 topic into a rosbag2 bag
+                from rclpy.parameter import Parameter
+
+                from mems_control.nodes.recorder_node import RecorderNode
+                self.recorder = RecorderNode(context=self.context, parameter_overrides=[
+                    Parameter('output', value=bag_path), Parameter('storage', value=storage),
+                    Parameter('reliable', value=self.plant.params.values['reliable'])])
+                self.nodes.append(self.recorder)
             self.executor = make_executor(executor, self.context)
             for nd in self.nodes + [f(self.context) for f in extra_nodes]:
                 self.executor.add_node(nd)
@@ -143,9 +157,28 @@ class LoopSession:
 
     def start(self):
         """Wait for every loop topic to connect, then let the plant publish sample 0."""
+        rec = self.recorder
         self.spin_until(lambda: _connected(self.plant, self.estimator, self.controller,
-                                           self.collector), 30.0)
+                                           self.collector, extra=1 if rec else 0)
+                        and (rec is None or rec.connected({'/diagnostics': 3})), 30.0)
         self.plant.start()
+
+    def finish_recording(self):
+        """A last /diagnostics from each loop node, then the bag is closed (no-op unrecorded)."""
+        rec = self.recorder
+        if rec is None or rec.writer is None:
+            return
+        loop = (self.plant, self.estimator, self.controller)
+        for nd in loop:       # the run is over: no periodic message may miss the bag's close
+            for timer in list(nd.timers):
+                timer.cancel()
+        self.drain()
+        before = rec.counts()['/diagnostics']
+        for nd in loop:
+            nd.publish_diagnostics()
+        self.spin_until(lambda: rec.counts()['/diagnostics'] >= before + 3, 10.0)
+        self.drain()
+        rec.close()
 
     def drain(self):
         for _ in range(20):
@@ -158,7 +191,8 @@ class LoopSession:
                     + self.controller.rejections.total)
         metrics = run_metrics(
             plant.sim.model.state_names, data['t'], data['x'], data['x_hat'], data['x_d'],
-            data['u'], infeasible_ticks=ctrl.infeasible_ticks, rejected_inputs=rejected,
+            data['u'], infeasible_ticks=getattr(ctrl, 'infeasible_ticks', 0),
+            rejected_inputs=rejected,
             contact=plant.finish_reason == 'contact',
             extra={'stop_reason': 'interrupted' if interrupted else plant.finish_reason,
                    'command_misses': plant.misses,
@@ -171,12 +205,22 @@ class LoopSession:
         return metrics, data
 
 
-def run_closed_loop(params, out_dir=None, executor='events', timeout=None, quiet=False):
-    """Run the loop of a merged parameter dict to its end; returns (metrics, arrays)."""
+def run_closed_loop(params, out_dir=None, executor='events', timeout=None, quiet=False,
+                    record=True, figures=True, storage='mcap'):
+    """Run the loop of a merged parameter dict to its end; returns (metrics, arrays).
+
+    With `out_dir` and `record`, the folder also gets the rosbag2 bag `bag/` of every §5
+    topic and (`figures`) the report figures drawn from it (`mems report`)."""
     import tempfile
+    bag_path = None
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
         params_path = os.path.join(out_dir, 'params.yaml')
+        if record:
+            bag_path = os.path.join(out_dir, BAG_DIR)
+            if os.path.exists(bag_path):
+                raise ValueError(f'{out_dir} holds a recorded run already ({bag_path}): '
+                                 'choose another --out')
     else:
         fd, params_path = tempfile.mkstemp(suffix='.yaml')
         os.close(fd)
@@ -184,7 +228,8 @@ def run_closed_loop(params, out_dir=None, executor='events', timeout=None, quiet
     if not quiet:
         stop.install()
     try:
-        with LoopSession(params, params_path, executor) as session:
+        with LoopSession(params, params_path, executor, bag_path=bag_path,
+                         storage=storage) as session:
             session.start()
             duration = session.plant.params.values['duration']
             progress = Progress(0 if quiet else duration)
@@ -195,6 +240,7 @@ def run_closed_loop(params, out_dir=None, executor='events', timeout=None, quiet
             wall = time.monotonic() - t0
             session.drain()
             progress.close()
+            session.finish_recording()
             metrics, data = session.metrics(wall, interrupted=stop.set)
     finally:
         if not out_dir:
@@ -202,15 +248,23 @@ def run_closed_loop(params, out_dir=None, executor='events', timeout=None, quiet
     if out_dir:
         with open(os.path.join(out_dir, 'metrics.json'), 'w', encoding='utf-8') as fh:
             json.dump(metrics, fh, indent=2)
+    if bag_path and figures:
+        from mems_control.cli.report import write_report
+        try:
+            write_report(bag_path, out_dir)
+        except (ValueError, OSError) as exc:
+            print(f'warning: no report figures: {exc}', file=sys.stderr)
     return metrics, data
 
 
-def _connected(plant, estimator, controller, collector):
-    return (plant.pub_meas.get_subscription_count() >= 1
-            and controller.pub_cmd.get_subscription_count() >= 3
-            and estimator.pub_est.get_subscription_count() >= 2
-            and controller.pub_sp.get_subscription_count() >= 1
-            and plant.pub_true.get_subscription_count() >= 1)
+def _connected(plant, estimator, controller, collector, extra=0):
+    """Every loop topic matched; `extra` more subscribers on each (the recorder)."""
+    return (plant.pub_meas.get_subscription_count() >= 1 + extra
+            and controller.pub_cmd.get_subscription_count() >= 3 + extra
+            and estimator.pub_est.get_subscription_count() >= 2 + extra
+            and controller.pub_sp.get_subscription_count() >= 1 + extra
+            and plant.pub_true.get_subscription_count() >= 1 + extra
+            and (not extra or plant.pub_clock.get_subscription_count() >= extra))
 
 
 def _jsonable(d):
@@ -243,6 +297,8 @@ def cmd_run(args):
     params = prepare_params(args.scenario, args.duration, args.realtime, args.set)
     name = os.path.splitext(os.path.basename(args.scenario))[0]
     out = args.out or os.path.join('runs', f'{name}-{time.strftime("%Y%m%d-%H%M%S")}')
-    metrics, _ = run_closed_loop(params, out, executor=args.executor)
+    metrics, _ = run_closed_loop(params, out, executor=args.executor,
+                                 record=not getattr(args, 'no_record', False),
+                                 storage=getattr(args, 'storage', None) or 'mcap')
     print(format_summary(metrics, out))
     return 0 if metrics['finite'] else 1

@@ -34,7 +34,7 @@ import numpy as np
 import scipy.linalg
 from scipy.linalg.lapack import dpotrf, dtrtri
 
-from mems_sim.integrate import rk4_integrate
+from mems_sim.integrate import integrate_period
 
 TRANSITIONS = ('rk4', 'expm')
 
@@ -93,7 +93,7 @@ def transition_matrix(A, Ts, substeps, method='rk4'):
     if method == 'expm':
         return scipy.linalg.expm(A * Ts)
     Z = A * (Ts / substeps)
-    eye = np.eye(A.shape[0])
+    eye = _eye(A.shape[0])
     T = eye + Z @ (eye + Z @ (eye + Z @ (eye + Z / 4.0) / 3.0) / 2.0)
     Phi = None
     while True:                      # T^substeps by repeated squaring
@@ -105,6 +105,18 @@ def transition_matrix(A, Ts, substeps, method='rk4'):
         T = T @ T
 
 
+_EYES = {}
+
+
+def _eye(n):
+    """A cached, read-only identity (the hot path builds no new one each step)."""
+    eye = _EYES.get(n)
+    if eye is None:
+        eye = _EYES[n] = np.eye(n)
+        eye.flags.writeable = False
+    return eye
+
+
 def cholesky_lower(M):
     """Lower Cholesky factor of M (LAPACK potrf), or None if M is not positive definite."""
     L, info = dpotrf(M, lower=1)
@@ -113,7 +125,7 @@ def cholesky_lower(M):
 
 def propagate(model, t0, x, u, Ts, substeps):
     """x̂⁻(k+1): RK4 of the nonlinear model from (t0, x), u held over Ts. Returns (x, ok)."""
-    _, x_new, reason = rk4_integrate(model.rhs, t0, x, u, Ts, substeps)
+    _, x_new, reason = integrate_period(model, t0, x, u, Ts, substeps)
     return x_new, reason is None
 
 
@@ -125,7 +137,7 @@ def check_y(y, m):
         raise ValueError(f'measurement must be numeric, got {y!r}') from None
     if a.size != m:
         raise ValueError(f'measurement must have {m} values, got {a.size}')
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         raise ValueError(f'measurement must be finite, got {a.tolist()}')
     return a
 
@@ -285,7 +297,7 @@ class HInfinityKalmanFilter(_FilterBase):
     def _condition_factor(self, theta, P_prior, with_measurement=True, count=False):
         """Cholesky of N = I − θ LᵀWL [+ (CL)ᵀR⁻¹(CL)] with P⁻ = LLᵀ, or None if not PD."""
         L = self._chol_prior(P_prior, count)
-        N = np.eye(self.n)
+        N = _eye(self.n)
         if theta != 0.0:
             N = N - theta * (L.T @ self._W @ L)
         if with_measurement:
@@ -350,11 +362,11 @@ class HInfinityKalmanFilter(_FilterBase):
         Phi = self._phi(x)
         P_new = Phi @ P @ Phi.T + self._Q
         P_new = 0.5 * (P_new + P_new.T)
-        if not ok or not np.all(np.isfinite(P_new)):
+        if not ok or not np.isfinite(P_new).all():
             self.nonfinite_events += 1
-            if not np.all(np.isfinite(x_new)):
+            if not np.isfinite(x_new).all():
                 x_new = x.copy()
-            if not np.all(np.isfinite(P_new)):
+            if not np.isfinite(P_new).all():
                 P_new = P + self._Q
         return x_new, P_new
 
@@ -392,7 +404,7 @@ class HInfinityKalmanFilter(_FilterBase):
         if y is None:
             self.updates_skipped += 1
         x, P = self._measurement_update(x_prior, P_prior, y)
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
+        if not (np.isfinite(x).all() and np.isfinite(P).all()):
             self.nonfinite_events += 1
             x, P = x_prior.copy(), P_prior.copy()
         self._x_prior, self._P_prior = x_prior, P_prior

@@ -57,7 +57,7 @@ class LoopNode(Node):
     def declare_params(self, specs, apply):
         self.params = ParameterSet(self, specs, apply)
         v = self.params.values
-        self.qos = loop_qos(v.get('reliable', True))
+        self.qos = loop_qos(v.get('reliable', True), v.get('qos_depth', 10))
         return v
 
     def check_stamp(self, stamp_ns, newest_ns=None):

@@ -7,29 +7,37 @@ import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from mems_control.ros_io import loop_qos, read_joint_state, stamp_to_ns
+from mems_control import fast_io
+from mems_control.ros_io import loop_qos
 
 
 class RunCollector(Node):
     """Subscribes true_state, state_estimate, setpoint and voltage_command."""
 
-    def __init__(self, state_names, node_name='run_collector', reliable=True, **kwargs):
+    def __init__(self, state_names, node_name='run_collector', reliable=True,
+                 estimate_names=None, **kwargs):
         super().__init__(node_name, **kwargs)
         self.state_names = tuple(state_names)
+        # an estimate may carry more than the state (the flatness observer's y_ddot, e1_tilde)
+        self.estimate_names = tuple(estimate_names or state_names)
         self.data = {'true_state': {}, 'state_estimate': {}, 'setpoint': {},
                      'voltage_command': {}}
         qos = loop_qos(reliable, depth=1000)
         for topic in ('true_state', 'state_estimate', 'setpoint'):
-            self.create_subscription(JointState, topic, self._keeper(topic, self.state_names,
-                                                                     'position'), qos)
+            names = self.estimate_names if topic == 'state_estimate' else self.state_names
+            self.create_subscription(JointState, topic, self._keeper(topic, names, 'position'),
+                                     qos, raw=fast_io.raw())
         self.create_subscription(JointState, 'voltage_command',
-                                 self._keeper('voltage_command', ('voltage',), 'effort'), qos)
+                                 self._keeper('voltage_command', ('voltage',), 'effort'), qos,
+                                 raw=fast_io.raw())
 
     def _keeper(self, topic, names, field):
         store = self.data[topic]
+        read = fast_io.reader(names, field)
 
         def keep(msg):
-            store[stamp_to_ns(msg.header.stamp)] = read_joint_state(msg, names, field)
+            stamp, values = read(msg)
+            store[stamp] = values[:len(self.state_names)]
         return keep
 
     def arrays(self):

@@ -2,7 +2,9 @@
 
 Subscribes `state_estimate`; publishes `voltage_command` (name `voltage`, effort [V], stamp of
 the measurement it answers), `setpoint` (desired state at that tick) and `/diagnostics`.
-Methods: `hinf` (6.96–6.112) and `lqr` (ρ = ∞, the baseline).
+Methods: `hinf` (6.96–6.112) and `lqr` (ρ = ∞, the baseline) for the coupled MEMS;
+`adaptive_fuzzy` (6.32–6.67) for the microactuator, which reads the flatness observer's
+estimate (`x v q y_ddot e1_tilde`) and never the plant's ζ or r_e.
 
 Runtime parameters (`ros2 param set /controller rho 8.0`) take effect at the next tick; a
 value that cannot work is refused with the reason, e.g. ρ below ρ_min at the current
@@ -10,16 +12,21 @@ operating point (computed by bisection at that moment, and every `rho_min_period
 off the hot path for /diagnostics).
 """
 import math
+import queue
+import sys
+import threading
 import time
 
 import numpy as np
 from sensor_msgs.msg import JointState
 
 from mems_control.controllers.hinf import METHODS, HInfController, validate_weight_matrix
+from mems_control.nodes import actuator_methods
 from mems_control.nodes.base import OK, WARN, LoopNode, model_from_values, model_param_specs
 from mems_control.nodes.runtime import main_for
-from mems_control.params import Param
-from mems_control.ros_io import InputRejected, joint_state, read_joint_state, stamp_to_ns
+from mems_control.params import ConfigError, Param
+from mems_control import fast_io
+from mems_control.ros_io import InputRejected
 from mems_control.setpoints import REFERENCE_KINDS, FlatSetpoint, Reference
 from mems_sim.models import MODELS
 
@@ -62,6 +69,23 @@ def controller_params(model_name):
               lo=0.0, hi=3600.0, read_only=True),
         Param('reliable', True, 'Reliable QoS on the loop topics (else best effort).', 'bool',
               read_only=True),
+        Param('qos_depth', 10, 'History depth (keep last) of the loop topics.', 'int', lo=1,
+              hi=100000, read_only=True),
+        Param('diagnostics_period', 1.0, 'Wall seconds between /diagnostics messages.',
+              lo=0.01, hi=3600.0, read_only=True),
+    ]
+
+
+def adaptive_fuzzy_params(model_name):
+    return [
+        *model_param_specs(model_name, with_physics=False),
+        Param('method', 'adaptive_fuzzy', 'Control law.', 'str', choices=('adaptive_fuzzy',),
+              read_only=True),
+        *actuator_methods.controller_specs(),
+        Param('reliable', True, 'Reliable QoS on the loop topics (else best effort).', 'bool',
+              read_only=True),
+        Param('qos_depth', 10, 'History depth (keep last) of the loop topics.', 'int', lo=1,
+              hi=100000, read_only=True),
         Param('diagnostics_period', 1.0, 'Wall seconds between /diagnostics messages.',
               lo=0.01, hi=3600.0, read_only=True),
     ]
@@ -81,17 +105,36 @@ class ControllerNode(LoopNode):
         self.ctrl = None
         self.rho_min_value = math.nan
         self.hamiltonian_rho_min = math.nan
-        v = self.declare_params(controller_params(self.model_name), self._apply)
-        self.state_names = self.ctrl.model.state_names
+        self.method = self.override('method', 'hinf')
+        self.adaptive = self.method == 'adaptive_fuzzy'
+        if self.adaptive != (self.model_name == 'microactuator'):
+            raise ConfigError(f'controller method {self.method!r} does not apply to model '
+                              f'{self.model_name!r}: the coupled MEMS takes hinf or lqr, the '
+                              'microactuator adaptive_fuzzy')
+        specs = (adaptive_fuzzy_params if self.adaptive else controller_params)(self.model_name)
+        v = self.declare_params(specs, self._apply)
+        self.state_names = MODELS[self.model_name].state_names
+        estimate_names = actuator_methods.ESTIMATE_NAMES if self.adaptive else self.state_names
         self.tick_time = 0.0
         self.pub_cmd = self.create_publisher(JointState, 'voltage_command', self.qos)
         self.pub_sp = self.create_publisher(JointState, 'setpoint', self.qos)
-        self.create_subscription(JointState, 'state_estimate', self._on_estimate, self.qos)
-        if v['rho_min_period'] > 0:
+        # CDR bytes in and out on the loop topics (fast_io): no Python message objects
+        self._write_cmd = fast_io.writer(('voltage',), 'effort')
+        self._write_sp = fast_io.writer(self.state_names)
+        self._read_est = fast_io.reader(estimate_names)
+        self.create_subscription(JointState, 'state_estimate', self._on_estimate, self.qos,
+                                 raw=fast_io.raw())
+        if not self.adaptive and v['rho_min_period'] > 0:
             self.create_timer(v['rho_min_period'], self._update_rho_min)
         self.create_timer(v['diagnostics_period'], self.publish_diagnostics)
 
     def _apply(self, v):
+        if self.adaptive:
+            if self.ctrl is None:
+                self.ctrl = actuator_methods.build_controller(v)
+            else:
+                actuator_methods.update_controller(self.ctrl, v)
+            return
         model = model_from_values(self.model_name, v)
         setpoint = FlatSetpoint(model, reference_from_values(v))
         Q = validate_weight_matrix(v['Q'], model.n)
@@ -112,8 +155,7 @@ class ControllerNode(LoopNode):
 
     def _on_estimate(self, msg):
         try:
-            x_hat = read_joint_state(msg, self.state_names)
-            t_ns = stamp_to_ns(msg.header.stamp)
+            t_ns, x_hat = self._read_est(msg)
             self.check_stamp(t_ns)
         except InputRejected as exc:
             self.rejections.reject('state_estimate', exc)
@@ -121,19 +163,48 @@ class ControllerNode(LoopNode):
         t0 = time.perf_counter()
         u = self.ctrl.compute(t_ns * 1e-9, x_hat)
         self.last_stamp_ns = t_ns
-        self.pub_cmd.publish(joint_state(('voltage',), t_ns, effort=(u,)))
+        self.pub_cmd.publish(self._write_cmd(t_ns, (u,)))
         self.tick_time = time.perf_counter() - t0
-        self.pub_sp.publish(joint_state(self.state_names, t_ns, self.ctrl.last_setpoint))
+        self.pub_sp.publish(self._write_sp(t_ns, self.ctrl.last_setpoint))
 
     def _update_rho_min(self):
-        if self.ctrl.last_x is None:
+        """Hand a ρ_min bisection (~30 verified scipy solves, ~40 ms) at the last operating
+        point to a worker thread, so that it never holds up a tick; the result lands in the
+        diagnostics when done. (A ρ change is still checked synchronously in `_apply`.)"""
+        ctrl = self.ctrl
+        if ctrl.last_x is None:
             return
-        bound = self.ctrl.rho_min()
-        self.rho_min_value = bound.rho_min
-        self.hamiltonian_rho_min = bound.hamiltonian_rho_min
+        worker = getattr(self, '_rho_worker', None)
+        if worker is None:
+            # the tick thread waits at most this long for the GIL the worker holds
+            if sys.getswitchinterval() > 5e-4:
+                sys.setswitchinterval(5e-4)
+            self._rho_jobs = queue.Queue(maxsize=1)
+            worker = self._rho_worker = threading.Thread(target=self._rho_min_worker,
+                                                         name='rho_min', daemon=True)
+            worker.start()
+        try:
+            self._rho_jobs.put_nowait((ctrl, ctrl.last_x.copy(), ctrl.Q, ctrl.r))
+        except queue.Full:            # the last one is still running: skip this period
+            pass
+
+    def _rho_min_worker(self):
+        """One long-lived thread (no thread per evaluation: no allocator churn)."""
+        while True:
+            ctrl, x, Q, r = self._rho_jobs.get()
+            try:
+                bound = ctrl.rho_min(x, Q, r)
+                self.rho_min_value = bound.rho_min
+                self.hamiltonian_rho_min = bound.hamiltonian_rho_min
+            except Exception as exc:  # never let the worker die silently
+                self.get_logger().warning(f'rho_min evaluation failed: {exc}',
+                                          throttle_duration_sec=10.0)
 
     def diagnostic_values(self):
         values = dict(self.ctrl.diagnostics())
+        if self.adaptive:
+            values['tick_time_us'] = self.tick_time * 1e6
+            return OK, 'running', values
         values.update({'tick_time_us': self.tick_time * 1e6, 'rho': self.ctrl.rho,
                        'rho_min': self.rho_min_value,
                        'hamiltonian_rho_min': self.hamiltonian_rho_min})

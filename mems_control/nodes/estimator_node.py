@@ -1,7 +1,9 @@
 """The `estimator` node: full state from sparse measurements (DESIGN.md §5).
 
 Subscribes `measurement` and `voltage_command`, publishes `state_estimate` (stamp of the
-measurement used) and `/diagnostics`. Methods: `hinf_kf` (6.124–6.125), `ekf` (filterpy).
+measurement used) and `/diagnostics`. Methods: `hinf_kf` (6.124–6.125), `ekf` (filterpy),
+and for the microactuator `flatness_observer` (6.43–6.44), whose estimate carries
+`x v q y_ddot e1_tilde` (the flat ÿ and the innovation the adaptive controller needs).
 
 Measurement k is processed with the command that answers measurement k−1 (the input applied
 over [t_{k−1}, t_k]). If that command has not arrived yet the measurement waits for it, at
@@ -16,23 +18,47 @@ import numpy as np
 from sensor_msgs.msg import JointState
 
 from mems_control.estimators import ESTIMATORS, make_estimator
+from mems_control.nodes import actuator_methods
 from mems_control.nodes.base import OK, WARN, LoopNode, model_from_values, model_param_specs
 from mems_control.nodes.runtime import main_for
-from mems_control.params import Param
-from mems_control.ros_io import InputRejected, joint_state, read_joint_state, stamp_to_ns
+from mems_control.params import ConfigError, Param
+from mems_control import fast_io
+from mems_control.ros_io import InputRejected
 from mems_sim.models import MODELS
 
 COMMAND_NAMES = ('voltage',)
 
 
-def estimator_params(model_name):
+FILTERS = ('hinf_kf', 'ekf')
+
+
+def common_params(model_name, method):
+    return [
+        *model_param_specs(model_name, with_physics=method in FILTERS),
+        Param('method', method, 'Estimation method.', 'str', choices=tuple(ESTIMATORS),
+              read_only=True),
+        Param('command_wait', 0.5, 'Wall seconds a measurement waits for its command.',
+              lo=0.0, hi=60.0),
+        Param('reliable', True, 'Reliable QoS on the loop topics (else best effort).', 'bool',
+              read_only=True),
+        Param('qos_depth', 10, 'History depth (keep last) of the loop topics.', 'int', lo=1,
+              hi=100000, read_only=True),
+        Param('diagnostics_period', 1.0, 'Wall seconds between /diagnostics messages.',
+              lo=0.01, hi=3600.0, read_only=True),
+    ]
+
+
+def estimator_params(model_name, method='hinf_kf'):
     cls = MODELS[model_name]
+    if method not in FILTERS:
+        return [*common_params(model_name, method),
+                Param('measured', list(cls.default_measured), 'Measured state variables.',
+                      'str_list', read_only=True),
+                *actuator_methods.observer_specs()]
     n, m = cls.n, len(cls.default_measured)
     x0 = [0.0] * n
     return [
-        *model_param_specs(model_name),
-        Param('method', 'hinf_kf', 'Estimation method.', 'str', choices=tuple(ESTIMATORS),
-              read_only=True),
+        *common_params(model_name, method),
         Param('dt', 0.01, 'Sampling period Ts (normalized time).', lo=0.0, lo_open=True,
               read_only=True),
         Param('substeps', 10, 'RK4 sub-steps of the state propagation per period.', 'int',
@@ -49,12 +75,6 @@ def estimator_params(model_name):
         Param('W', [1.0] * n, 'H-infinity weight W (6.124) (n diagonal or n² entries).',
               'float_list'),
         Param('theta', 0.0, 'H-infinity level θ (6.124); 0 is the Kalman filter.', lo=0.0),
-        Param('command_wait', 0.5, 'Wall seconds a measurement waits for its command.',
-              lo=0.0, hi=60.0),
-        Param('reliable', True, 'Reliable QoS on the loop topics (else best effort).', 'bool',
-              read_only=True),
-        Param('diagnostics_period', 1.0, 'Wall seconds between /diagnostics messages.',
-              lo=0.01, hi=3600.0, read_only=True),
     ]
 
 
@@ -75,8 +95,19 @@ class EstimatorNode(LoopNode):
     def __init__(self, node_name='estimator', **kwargs):
         super().__init__(node_name, **kwargs)
         self.est = None
-        v = self.declare_params(estimator_params(self.model_name), self._apply)
-        self.state_names = self.est.model.state_names
+        self.method = self.override('method', 'hinf_kf')
+        if self.method not in ESTIMATORS:
+            raise ConfigError(f'unknown estimator method {self.method!r}: expected one of '
+                              f'{sorted(ESTIMATORS)}')
+        if self.method == 'flatness_observer' and self.model_name != 'microactuator':
+            raise ConfigError('method flatness_observer is for the microactuator model')
+        v = self.declare_params(estimator_params(self.model_name, self.method), self._apply)
+        if self.method in FILTERS:
+            self.state_names = self.est.model.state_names
+            self._output = lambda x_hat: x_hat
+        else:
+            self.state_names = actuator_methods.ESTIMATE_NAMES
+            self._output = lambda x_hat: self.est.estimate_vector()
         self.measured = tuple(v['measured'])
         self.commands = collections.OrderedDict()   # stamp -> u, the last few
         self.u_last = 0.0
@@ -86,14 +117,26 @@ class EstimatorNode(LoopNode):
         self.failures = 0
         self.step_time = 0.0
         self.pub_est = self.create_publisher(JointState, 'state_estimate', self.qos)
-        self.create_subscription(JointState, 'measurement', self._on_measurement, self.qos)
-        self.create_subscription(JointState, 'voltage_command', self._on_command, self.qos)
+        # CDR bytes in and out on the loop topics (fast_io): no Python message objects
+        self._write_est = fast_io.writer(self.state_names)
+        self._read_meas = fast_io.reader(self.measured)
+        self._read_cmd = fast_io.reader(COMMAND_NAMES, 'effort')
+        self.create_subscription(JointState, 'measurement', self._on_measurement, self.qos,
+                                 raw=fast_io.raw())
+        self.create_subscription(JointState, 'voltage_command', self._on_command, self.qos,
+                                 raw=fast_io.raw())
         self.create_timer(max(0.01, v['command_wait'] / 2) if v['command_wait'] > 0 else 0.01,
                           self._on_wait_timer)
         self.create_timer(v['diagnostics_period'], self.publish_diagnostics)
 
     # -- parameters -------------------------------------------------------------------------
     def _apply(self, v):
+        if self.method not in FILTERS:
+            if self.est is None:
+                self.est = actuator_methods.build_observer(v)
+            else:
+                actuator_methods.update_observer(self.est, v)
+            return
         model = model_from_values(self.model_name, v)
         n, m = model.n, len(v['measured'])
         Q, R, W = _checked('Q', v['Q'], n), _checked('R', v['R'], m), _checked('W', v['W'], n)
@@ -123,11 +166,10 @@ class EstimatorNode(LoopNode):
     # -- inputs -----------------------------------------------------------------------------
     def _on_command(self, msg):
         try:
-            u = read_joint_state(msg, COMMAND_NAMES, 'effort')
+            stamp, u = self._read_cmd(msg)
         except InputRejected as exc:
             self.rejections.reject('voltage_command', exc)
             return
-        stamp = stamp_to_ns(msg.header.stamp)
         self.commands[stamp] = float(u[0])
         self.u_last = float(u[0])
         while len(self.commands) > 64:
@@ -139,8 +181,7 @@ class EstimatorNode(LoopNode):
 
     def _on_measurement(self, msg):
         try:
-            y = read_joint_state(msg, self.measured)
-            t_ns = stamp_to_ns(msg.header.stamp)
+            t_ns, y = self._read_meas(msg)
             self.check_stamp(t_ns, newest_ns=self._newest_ns())
         except InputRejected as exc:
             self.rejections.reject('measurement', exc)
@@ -182,10 +223,11 @@ class EstimatorNode(LoopNode):
         self.step_time = time.perf_counter() - t0
         self.prev_ns = t_ns
         self.last_stamp_ns = t_ns
-        if not np.all(np.isfinite(x_hat)):
+        out = self._output(x_hat)
+        if not np.all(np.isfinite(out)):
             self.failures += 1
             return
-        self.pub_est.publish(joint_state(self.state_names, t_ns, x_hat))
+        self.pub_est.publish(self._write_est(t_ns, out))
 
     def diagnostic_values(self):
         values = dict(self.est.diagnostics())

@@ -1,9 +1,12 @@
 """Process entry for the nodes: argument and parameter-file checks, executor, clean shutdown.
 
 EventsExecutor (rclpy.experimental) dispatches a message in ~15 µs against ~100 µs for the
-SingleThreadedExecutor; in rclpy 7.1.6 its spin() runs no callbacks, so every executor here is
-driven by `spin_once(timeout_sec=...)` loops. SIGINT and SIGTERM end the loop; nodes are
-destroyed and the context shut down, and the process exits 0.
+SingleThreadedExecutor; in rclpy 7.1.6 its spin() runs no callbacks, so a node process is
+driven by `spin_until_future_complete` on a future that a 20 Hz watch timer completes once
+the node has finished or a signal came (the events are dispatched in the executor's own loop,
+~10 µs a message less than a Python `spin_once` loop); tests and `mems run` use
+`spin_once(timeout_sec=...)` loops. SIGINT and SIGTERM end the loop; nodes are destroyed and
+the context shut down, and the process exits 0.
 """
 import argparse
 import os
@@ -75,6 +78,23 @@ class StopFlag:
         self.set = True
 
 
+def spin_until_finished(executor, node, stop, context, watch_period=0.05):
+    """Dispatch events until the node has finished, `stop` is set or the context ends."""
+    from rclpy.task import Future
+    done = Future()
+
+    def watch():
+        if (stop.set or getattr(node, 'finished', False)) and not done.done():
+            done.set_result(True)
+    timer = node.create_timer(watch_period, watch)
+    try:
+        while not done.done() and not stop.set and context.ok() and not getattr(
+                node, 'finished', False):
+            executor.spin_until_future_complete(done, timeout_sec=1.0)
+    finally:
+        node.destroy_timer(timer)
+
+
 def main_for(node_factory, description, argv=None):
     """Run one node in its own process: `node_factory(context=...)` builds it."""
     argv = sys.argv if argv is None else argv
@@ -107,8 +127,7 @@ def main_for(node_factory, description, argv=None):
         node = node_factory(context=context)
         executor = make_executor(opts.executor, context)
         executor.add_node(node)
-        while not stop.set and context.ok() and not getattr(node, 'finished', False):
-            executor.spin_once(timeout_sec=0.1)
+        spin_until_finished(executor, node, stop, context)
     except ConfigError as exc:
         fail(str(exc))
     finally:

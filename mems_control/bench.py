@@ -1,0 +1,787 @@
+"""`mems bench`: the loop's speed, each figure measured beside its baseline in the same run.
+
+Sections (DESIGN.md §3.1, issue #7):
+
+* ``riccati`` — the per-tick (6.111) solver (`PerTickRiccatiSolver`) against
+  `scipy.linalg.solve_continuous_are` on the same sequence of problems, the Jacobians along a
+  recorded closed-loop trajectory: µs per call (median, p99), relative residual, P ≥ 0
+  verified, agreement with scipy;
+* ``controller_tick`` — the whole controller tick (setpoint, Jacobian, solve, gain, command
+  and setpoint messages) against the same tick solving with scipy (`solve_hinf_care`);
+* ``kf_step`` — one H∞ KF step (6.124–6.125) with the scalar RK4 fast path against the
+  generic numpy RK4 and filterpy's EKF;
+* ``lockstep`` — closed-loop steps per second in one process: the ROS-free loop (fast path
+  against the generic path), and through the topics (`mems run`'s `LoopSession`, no
+  recording) with the full computation against the same loop doing trivial work;
+* ``realtime`` — plant, estimator and controller as three processes, realtime plant at
+  250/500/1000 Hz: achieved rate, ticks answered before the next tick, sense→actuate latency
+  (the plant's `stats_file`), CPU and RSS per node; EventsExecutor against
+  SingleThreadedExecutor;
+* ``soak`` (``--soak SECONDS``) — one long 1 kHz realtime run sampling RSS: growth per node.
+
+Run as `mems bench [--json FILE] [--quick]` or `python -m mems_control.bench`. Nothing here
+asserts on time; `targets` in the JSON states each target of the issue and whether it is met.
+"""
+import argparse
+import json
+import math
+import os
+import platform
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+
+import numpy as np  # noqa: E402
+
+TARGETS = {
+    'riccati_speedup': 8.0,            # × scipy, median
+    'riccati_residual': 1e-9,
+    'lockstep_steps_per_s': 5000.0,
+    'realtime_in_time': 0.99,          # at 1 kHz
+    'realtime_p99_us': 1500.0,
+}
+REALTIME_RATES = (250.0, 500.0, 1000.0)
+NODE_MODULES = {'plant': 'mems_sim.plant_node',
+                'estimator': 'mems_control.nodes.estimator_node',
+                'controller': 'mems_control.nodes.controller_node'}
+
+
+def _stats_us(samples_ns):
+    a = np.asarray(samples_ns, dtype=float) / 1e3
+    if not a.size:
+        return {'median_us': None, 'p99_us': None, 'n': 0}
+    return {'median_us': float(np.median(a)), 'p99_us': float(np.percentile(a, 99)),
+            'n': int(a.size)}
+
+
+# ----------------------------------------------------------------------------- problems
+def vdp_duffing_jacobian(x, g1=0.5, g2=0.3, Om=1.1, k=0.8, dl=0.8):
+    """Jacobian A(x) of the coupled Van der Pol–Duffing model (6.89, corrected)."""
+    x1, x2, x3, _ = x
+    return np.array([
+        [0.0, 1.0, 0.0, 0.0],
+        [-2.0 * g1 * x1 * x2 - Om * Om - k, -g1 * (x1 * x1 - 1.0), k, 0.0],
+        [0.0, 0.0, 0.0, 1.0],
+        [k, 0.0, -3.0 * dl * x3 * x3 - k, -g2],
+    ])
+
+
+def simulate_states(n, dt=1e-3, seed=0, x0=None):
+    """Open-loop RK4 trajectory of the VdP–Duffing model: n states spaced dt."""
+    from mems_sim.integrate import integrate_period
+    from mems_sim.models import make_model
+    model = make_model('vdp_duffing')
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-1.5, 1.5, 4) if x0 is None else np.asarray(x0, float)
+    out = np.empty((n, 4))
+    for i in range(n):
+        out[i] = x
+        _, x, _ = integrate_period(model, 0.0, x, 0.0, dt, 1)
+    return out
+
+
+def closed_loop_trajectory(duration=40.0, scenario='vdp_duffing'):
+    """The ROS-free closed loop of a scenario (what `mems run` computes): dict of arrays
+    t, x, x_hat, x_d, u, the measurements y, and the objects' parameters."""
+    params, (sim, est, ctrl, steps) = build_core(scenario, duration)
+    from mems_control.closed_loop import run_loop
+    ys = []
+    measure = sim.measure
+
+    def recording_measure():
+        y = measure()
+        ys.append(None if y is None else y.copy())
+        return y
+    sim.measure = recording_measure
+    out = run_loop(sim, est, ctrl, steps)
+    out['y'] = ys
+    out['params'] = params
+    return out
+
+
+def build_core(scenario='vdp_duffing', duration=None, overrides=()):
+    """(merged params, (PlantSimulator, estimator, HInfController, steps)) of a scenario."""
+    from mems_control.cli.run import prepare_params
+    params = prepare_params(scenario, duration, overrides=overrides)
+    return params, core_objects(params)
+
+
+def core_objects(params):
+    """(PlantSimulator, estimator, HInfController, steps) from a merged parameter dict,
+    built as the nodes build them."""
+    from mems_control.controllers.hinf import HInfController
+    from mems_control.estimators import make_estimator
+    from mems_control.nodes.controller_node import reference_from_values, reference_params
+    from mems_control.nodes.estimator_node import _matrix
+    from mems_control.setpoints import FlatSetpoint
+    from mems_sim.models import make_model
+    from mems_sim.simulator import PlantSimulator
+    p, e, c = (params[n]['ros__parameters'] for n in ('plant', 'estimator', 'controller'))
+    keys = ('gamma1', 'gamma2', 'Omega', 'k', 'delta', 'nu')
+    model = make_model('vdp_duffing', {k: p[k] for k in keys if k in p},
+                       input_mode=p.get('input_mode', 'voltage'))
+    sim = PlantSimulator(model, p['initial_state'], p['dt'], p.get('substeps', 10),
+                         p.get('measured'), p.get('sigma_w', 0.0), p.get('sigma_v', 0.0),
+                         p.get('dropout', 0.0), p.get('seed', 0))
+    n, m = model.n, len(e['measured'])
+    est = make_estimator(e['method'], model, tuple(e['measured']), e['dt'],
+                         Q=_matrix(e['Q'], n), R=_matrix(e['R'], m), W=_matrix(e['W'], n),
+                         theta=e['theta'], P0=_matrix(e['P0'], n), x0=e['initial_estimate'],
+                         substeps=e.get('substeps', 10))
+    ref = {prm.name: prm.default for prm in reference_params()}
+    ref.update({f'reference.{k}': v for k, v in c.get('reference', {}).items()})
+    ctrl = HInfController(model, FlatSetpoint(model, reference_from_values(ref)), c['Q'],
+                          c['r'], c['rho'], c['method'], c['feedforward'], c['u_max'],
+                          c.get('ff_gate', 0.2))
+    steps = int(round(p['duration'] / p['dt']))
+    return sim, est, ctrl, steps
+
+
+# ----------------------------------------------------------------------------- riccati
+def _scipy_care(A, Baug, Q, R):
+    import scipy.linalg as sla
+    try:
+        return sla.solve_continuous_are(A, Baug, Q, R)
+    except (np.linalg.LinAlgError, ValueError):
+        return None  # e.g. Hamiltonian eigenvalues on the imaginary axis (infeasible tick)
+
+
+def benchmark_riccati(n_problems=2000, seed=1, dt=1e-3, r=0.01, rho=6.0, warmup=20,
+                      include_robust=True, states=None, Bs=None, Q=None):
+    """Time PerTickRiccatiSolver.solve vs scipy solve_continuous_are (interleaved, order
+    alternating) on the same problems.
+
+    Problems: A = Jacobian at each row of `states` (default: an open-loop RK4 trajectory at
+    1/dt, `seed`), B = `Bs[i]` (default e4), Q (default I), r, ρ. Returns µs median/p99 per
+    method, the speed-up (scipy median / per-tick median), the worst relative residual of the
+    per-tick P, how many P were verified ≥ 0 (and the smallest eigenvalue), the worst
+    relative disagreement with scipy where scipy's P is a valid PSD stabilizing solution,
+    and the solver counters.
+    """
+    from mems_control.riccati import (PerTickRiccatiSolver, hinf_G, riccati_residual,
+                                      solve_hinf_care)
+    if states is None:
+        states = simulate_states(n_problems + warmup, dt=dt, seed=seed)
+    states = np.asarray(states, dtype=float)
+    n_problems = len(states) - warmup
+    n = 4
+    e4 = np.array([[0.0], [0.0], [0.0], [1.0]])
+    Q = np.eye(n) if Q is None else np.asarray(Q, dtype=float)
+    solver = PerTickRiccatiSolver()
+    t_sp, t_fast, t_rob = [], [], []
+    max_res, max_dis, min_eig = 0.0, 0.0, math.inf
+    n_cmp = n_ok = n_psd = n_sp_raised = 0
+    pc = time.perf_counter_ns
+    for i, x in enumerate(states):
+        A = vdp_duffing_jacobian(x)
+        B = e4 if Bs is None else np.asarray(Bs[i], dtype=float).reshape(n, 1)
+        Baug = np.hstack([B, np.eye(n)])
+        R = np.diag([r / 2.0] + [-rho * rho] * n)
+        if i % 2 == 0:
+            t0 = pc(); Ps = _scipy_care(A, Baug, Q, R); t1 = pc()            # noqa: E702
+            sol = solver.solve(A, B, Q, r, rho); t2 = pc()                    # noqa: E702
+            dsp, dfa = t1 - t0, t2 - t1
+        else:
+            t0 = pc(); sol = solver.solve(A, B, Q, r, rho); t1 = pc()        # noqa: E702
+            Ps = _scipy_care(A, Baug, Q, R); t2 = pc()                        # noqa: E702
+            dfa, dsp = t1 - t0, t2 - t1
+        if include_robust:
+            t0 = pc(); solve_hinf_care(A, B, Q, r, rho); t1 = pc()           # noqa: E702
+        if i < warmup:
+            continue
+        t_sp.append(dsp)
+        t_fast.append(dfa)
+        if include_robust:
+            t_rob.append(t1 - t0)
+        if Ps is None:
+            n_sp_raised += 1
+        if sol.ok:
+            n_ok += 1
+            G = hinf_G(B, r, rho)
+            max_res = max(max_res, riccati_residual(A, sol.P, Q, G))
+            w = float(np.linalg.eigvalsh(sol.P)[0])
+            min_eig = min(min_eig, w)
+            n_psd += bool(sol.psd and w >= -1e-9 * max(1.0, float(np.abs(sol.P).max())))
+            sp_valid = (Ps is not None and np.all(np.isfinite(Ps))
+                        and np.linalg.eigvalsh(0.5 * (Ps + Ps.T))[0] >= -1e-9
+                        and np.max(np.linalg.eigvals(A - G @ Ps).real) < 0)
+            if sp_valid:
+                n_cmp += 1
+                max_dis = max(max_dis, float(np.linalg.norm(sol.P - Ps) / np.linalg.norm(Ps)))
+    sp, fa = _stats_us(t_sp), _stats_us(t_fast)
+    out = {
+        'n_problems': n_problems, 'seed': seed,
+        'scipy_median_us': sp['median_us'], 'scipy_p99_us': sp['p99_us'],
+        'pertick_median_us': fa['median_us'], 'pertick_p99_us': fa['p99_us'],
+        'ratio_median': sp['median_us'] / fa['median_us'],
+        'ratio_p99': sp['p99_us'] / fa['p99_us'],
+        'max_rel_residual': max_res, 'max_rel_disagreement': max_dis,
+        'n_ok': n_ok, 'n_psd_verified': n_psd,
+        'min_eig_P': min_eig if n_ok else None,
+        'n_compared': n_cmp, 'n_scipy_raised': n_sp_raised,
+        'counters': dict(calls=solver.calls, fast_ok=solver.fast_ok, fallbacks=solver.fallbacks,
+                         failures=solver.failures, newton_steps=solver.newton_steps,
+                         schur_solves=solver.schur_solves),
+    }
+    if include_robust:
+        rob = _stats_us(t_rob)
+        out['robust_median_us'], out['robust_p99_us'] = rob['median_us'], rob['p99_us']
+    return out
+
+
+def format_riccati_table(res):
+    """The Riccati section as text (also `scripts/bench_riccati.py`'s output)."""
+    rows = [('scipy solve_continuous_are', res['scipy_median_us'], res['scipy_p99_us'], 1.0)]
+    if 'robust_median_us' in res:
+        rows.append(('solve_hinf_care (scipy+verify)', res['robust_median_us'],
+                     res['robust_p99_us'], res['scipy_median_us'] / res['robust_median_us']))
+    rows.append(('PerTickRiccatiSolver.solve', res['pertick_median_us'], res['pertick_p99_us'],
+                 res['ratio_median']))
+    lines = [f"{'method':<32}{'median us':>11}{'p99 us':>11}{'speed-up':>10}"]
+    lines += [f'{name:<32}{med:>11.1f}{p99:>11.1f}{ratio:>9.1f}x'
+              for name, med, p99, ratio in rows]
+    c = res['counters']
+    lines.append(f"problems {res['n_problems']}, ok {res['n_ok']}, P>=0 verified "
+                 f"{res['n_psd_verified']}, compared {res['n_compared']}, scipy raised "
+                 f"{res['n_scipy_raised']}")
+    lines.append(f"max rel residual {res['max_rel_residual']:.2e}   "
+                 f"max rel disagreement vs scipy {res['max_rel_disagreement']:.2e}")
+    lines.append('counters: ' + ', '.join(f'{k}={v}' for k, v in c.items()))
+    return '\n'.join(lines)
+
+
+# ----------------------------------------------------------------------------- ticks
+class ScipyTickSolver:
+    """The baseline per-tick solve: scipy's CARE with the full verification
+    (`solve_hinf_care`), the solver protocol of `HInfController`."""
+
+    fallbacks = 0
+
+    def solve(self, A, B, Q, r, rho, L=None):
+        from mems_control.riccati import solve_hinf_care
+        return solve_hinf_care(A, B, Q, r, rho, L)
+
+
+def bench_controller_tick(traj, n_ticks=None):
+    """The controller node's tick without the executor: setpoint, Jacobian, per-tick solve,
+    gain (6.112), the command and setpoint JointState messages; per-tick solver vs scipy."""
+    from mems_control.ros_io import joint_state
+    params = traj['params']
+    fast = core_objects(params)[2]
+    base = core_objects(params)[2]
+    base.solver = ScipyTickSolver()
+    names = fast.model.state_names
+    t_all, xh = traj['t'], traj['x_hat']
+    n = len(t_all) if n_ticks is None else min(n_ticks, len(t_all))
+    pc = time.perf_counter_ns
+    tf, tb, du = [], [], 0.0
+
+    def tick(ctrl, t, x):
+        t_ns = int(round(t * 1e9))
+        u = ctrl.compute(t, x)
+        joint_state(('voltage',), t_ns, effort=(u,))
+        joint_state(names, t_ns, ctrl.last_setpoint)
+        return u
+    for i in range(n):
+        t, x = float(t_all[i]), xh[i]
+        if i % 2:
+            t0 = pc(); uf = tick(fast, t, x); t1 = pc(); ub = tick(base, t, x); t2 = pc()  # noqa
+            tf.append(t1 - t0)
+            tb.append(t2 - t1)
+        else:
+            t0 = pc(); ub = tick(base, t, x); t1 = pc(); uf = tick(fast, t, x); t2 = pc()  # noqa
+            tb.append(t1 - t0)
+            tf.append(t2 - t1)
+        du = max(du, abs(uf - ub))
+    f, b = _stats_us(tf), _stats_us(tb)
+    return {'ticks': n, 'pertick': f, 'scipy': b, 'ratio_median': b['median_us'] / f['median_us'],
+            'max_abs_u_difference': du, 'infeasible_ticks': fast.infeasible_ticks}
+
+
+def bench_kf_step(traj, n_steps=None):
+    """One H∞ KF step (6.124–6.125): the scalar-RK4 fast path against the generic numpy RK4
+    (the same numbers, bit for bit) and filterpy's EKF, on the recorded measurements and
+    commands of `traj`, interleaved."""
+    import mems_sim.integrate as integ
+    from mems_control.estimators import make_estimator
+    from mems_control.nodes.estimator_node import _matrix
+    params = traj['params']
+    fast = core_objects(params)[1]
+    base = core_objects(params)[1]
+    e = params['estimator']['ros__parameters']
+    n, m = 4, len(e['measured'])
+    ekf = make_estimator('ekf', base.model, tuple(e['measured']), e['dt'],
+                         Q=_matrix(e['Q'], n), R=_matrix(e['R'], m), P0=_matrix(e['P0'], n),
+                         x0=e['initial_estimate'], substeps=e.get('substeps', 10))
+    t_all, ys, us = traj['t'], traj['y'], traj['u']
+    steps = len(t_all) if n_steps is None else min(n_steps, len(t_all))
+    pc = time.perf_counter_ns
+    tf, tb, te = [], [], []
+    dx = 0.0
+    keep = integ.FAST_PATH
+    try:
+        for i in range(steps):
+            t, y, u = float(t_all[i]), ys[i], float(us[i - 1]) if i else 0.0
+            integ.FAST_PATH = True
+            t0 = pc(); xf = fast.step(t, y, u); t1 = pc()          # noqa: E702
+            integ.FAST_PATH = False
+            t2 = pc(); xb = base.step(t, y, u); t3 = pc()          # noqa: E702
+            integ.FAST_PATH = keep
+            t4 = pc(); ekf.step(t, y, u); t5 = pc()                # noqa: E702
+            tf.append(t1 - t0)
+            tb.append(t3 - t2)
+            te.append(t5 - t4)
+            dx = max(dx, float(np.max(np.abs(xf - xb))))
+    finally:
+        integ.FAST_PATH = keep
+    f, b, k = _stats_us(tf), _stats_us(tb), _stats_us(te)
+    return {'steps': steps, 'hinf_kf': f, 'hinf_kf_generic_rk4': b, 'ekf_filterpy': k,
+            'ratio_median': b['median_us'] / f['median_us'],
+            'max_abs_difference_fast_vs_generic': dx, 'theta': fast.theta}
+
+
+def bench_lockstep_core(duration, fast=True):
+    """ROS-free closed loop (`closed_loop.run_loop`) of vdp_duffing: steps per second."""
+    import mems_sim.integrate as integ
+    from mems_control.closed_loop import run_loop
+    _, (sim, est, ctrl, steps) = build_core(duration=duration)
+    keep = integ.FAST_PATH
+    integ.FAST_PATH = fast
+    try:
+        t0 = time.perf_counter()
+        out = run_loop(sim, est, ctrl, steps)
+        wall = time.perf_counter() - t0
+    finally:
+        integ.FAST_PATH = keep
+    return {'steps': int(len(out['t'])), 'wall_s': wall, 'steps_per_s': len(out['t']) / wall,
+            'fast_path': fast}
+
+
+class _TrivialWork:
+    """Replaces, on one LoopSession's objects, the plant step, the estimator step and the
+    controller computation by (almost) nothing: the cost of the loop's messaging alone."""
+
+    def __init__(self, session):
+        sim, est, ctrl = session.plant.sim, session.estimator.est, session.controller.ctrl
+        n = sim.model.n
+        zeros = np.zeros(n)
+
+        def step(u):
+            sim.k += 1
+            sim.t_ns += sim.dt_ns
+            return None
+
+        def compute(t, x_hat):
+            ctrl.ticks += 1
+            ctrl.last_setpoint = zeros
+            return 0.0
+        sim.step = step
+        est.step = lambda t, y, u: zeros
+        ctrl.compute = compute
+
+
+def bench_lockstep_ros(duration, trivial=False, executor='events'):
+    """Lockstep through the topics in one process (`mems run` without recording): steps/s."""
+    from mems_control.cli.run import LoopSession, prepare_params
+    params = prepare_params('vdp_duffing', duration)
+    fd, path = tempfile.mkstemp(suffix='.yaml')
+    os.close(fd)
+    try:
+        with LoopSession(params, path, executor) as session:
+            if trivial:
+                _TrivialWork(session)
+            session.start()
+            t0 = time.perf_counter()
+            session.spin_until(lambda: session.plant.finished, max(120.0, 50.0 * duration))
+            wall = time.perf_counter() - t0
+            steps = session.plant.sim.k
+            lat = session.plant.latency.summary()
+    finally:
+        os.unlink(path)
+    return {'steps': int(steps), 'wall_s': wall, 'steps_per_s': steps / wall,
+            'trivial_work': trivial, 'executor': executor, 'latency': lat}
+
+
+# ----------------------------------------------------------------------------- realtime
+def _proc_sample(pid):
+    """(cpu seconds, rss kB) of a live process from /proc, or None."""
+    try:
+        with open(f'/proc/{pid}/stat', encoding='ascii') as fh:
+            fields = fh.read().rsplit(')', 1)[1].split()
+        with open(f'/proc/{pid}/status', encoding='ascii') as fh:
+            rss = next(int(ln.split()[1]) for ln in fh if ln.startswith('VmRSS:'))
+    except (OSError, StopIteration, IndexError, ValueError):
+        return None
+    tick = os.sysconf('SC_CLK_TCK')
+    return (int(fields[11]) + int(fields[12])) / tick, rss
+
+
+def _node_env(domain):
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(domain)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env['OPENBLAS_NUM_THREADS'] = '1'
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env['PYTHONPATH'] = here + os.pathsep + env.get('PYTHONPATH', '')
+    return env
+
+
+def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1,
+                   domain=None, sample_period=0.5, scenario='vdp_duffing', keep_series=False,
+                   node_params=None):
+    """Plant (realtime at `rate` Hz), estimator and controller as three processes.
+
+    The plant's `stats_file` gives the achieved rate, the ticks answered before the next
+    tick and the sense→actuate latency; /proc gives CPU (fraction of one core over the run)
+    and RSS per node, sampled every `sample_period` s (rss_first/rss_last/rss_max).
+    """
+    from mems_control.config_files import resolve_scenario
+    domain = 150 + os.getpid() % 50 if domain is None else int(domain)
+    params_file = resolve_scenario(scenario)
+    dt = 0.01
+    duration = round(max(1, int(round(rate * seconds))) * dt, 9)
+    env = _node_env(domain)
+    tmp = tempfile.mkdtemp(prefix='mems_bench_')
+    stats_path = os.path.join(tmp, 'plant_stats.json')
+    common = ['-p', f'reliable:={"true" if reliable else "false"}', '-p', f'qos_depth:={qos_depth}']
+    extra = {'plant': ['-p', 'mode:=realtime', '-p', f'rate:={float(rate)}', '-p',
+                       f'duration:={duration}', '-p', f'stats_file:={stats_path}',
+                       '-p', 'start_delay:=0.5'],
+             'estimator': [], 'controller': []}
+    for name, assignments in (node_params or {}).items():   # {'controller': ['rho:=8.0']}
+        for item in assignments:
+            extra[name] += ['-p', item]
+    procs, samples = {}, {}
+    try:
+        for name in ('controller', 'estimator', 'plant'):
+            procs[name] = subprocess.Popen(
+                [sys.executable, '-m', NODE_MODULES[name], '--executor', executor,
+                 '--ros-args', '--params-file', params_file, *common, *extra[name]],
+                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        limit = time.monotonic() + 60.0 + 3.0 * seconds
+        while procs['plant'].poll() is None and time.monotonic() < limit:
+            now = time.monotonic()
+            for name, p in procs.items():
+                s = _proc_sample(p.pid)
+                if s is not None:
+                    samples.setdefault(name, []).append((now, *s))
+            time.sleep(sample_period)
+        plant_rc = procs['plant'].poll()
+        for name in ('estimator', 'controller'):
+            s = _proc_sample(procs[name].pid)
+            if s is not None:
+                samples.setdefault(name, []).append((time.monotonic(), *s))
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in procs.values():
+            try:
+                p.communicate(timeout=15)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.communicate()
+    if plant_rc != 0 or not os.path.exists(stats_path):
+        err = procs['plant'].stderr.read() if procs['plant'].stderr else ''
+        raise RuntimeError(f'realtime run at {rate} Hz failed (plant exit {plant_rc}): '
+                           f'{(err or "")[-500:]}')
+    with open(stats_path, encoding='utf-8') as fh:
+        stats = json.load(fh)
+    os.unlink(stats_path)
+    os.rmdir(tmp)
+    nodes = {}
+    for name, rows in samples.items():
+        # CPU over the loop's run: from the first sample after the plant started (skip the
+        # start-up imports) to the last one.
+        rows = rows[2:] if len(rows) > 4 else rows
+        (t0, c0, r0), (t1, c1, r1) = rows[0], rows[-1]
+        nodes[name] = {'cpu_fraction': (c1 - c0) / (t1 - t0) if t1 > t0 else None,
+                       'rss_first_kb': r0, 'rss_last_kb': r1,
+                       'rss_max_kb': max(r for _, _, r in rows), 'samples': len(rows)}
+        if keep_series:
+            nodes[name]['rss_series_kb'] = [[round(t - t0, 2), r] for t, _, r in rows]
+    if 'plant' in nodes:
+        nodes['plant']['max_rss_kb_getrusage'] = stats.get('max_rss_kb')
+    return {'rate_hz': float(rate), 'seconds': seconds, 'executor': executor,
+            'reliable': reliable, 'qos_depth': qos_depth,
+            'achieved_rate_hz': stats['achieved_rate_hz'], 'ticks': stats['ticks'],
+            'in_time_fraction': stats['in_time_fraction'],
+            'command_misses': stats['command_misses'], 'latency': stats['latency'],
+            'nodes': nodes}
+
+
+def bench_soak(seconds, rate=1000.0, executor='events', reliable=False, qos_depth=1,
+               domain=None):
+    """One long realtime run; RSS per node sampled every second: growth after warm-up."""
+    res = bench_realtime(rate, seconds, executor, reliable, qos_depth, domain=domain,
+                         sample_period=1.0, keep_series=True)
+    for node in res['nodes'].values():
+        series = node['rss_series_kb']
+        # warm-up: imports, first solves, DDS pools (~5-10 s); growth is counted after it
+        warm = next((i for i, (t, _) in enumerate(series) if t >= min(30.0, 0.1 * seconds)),
+                    0)
+        t = np.array([p[0] for p in series[warm:]], dtype=float)
+        r = np.array([p[1] for p in series[warm:]], dtype=float)
+        node['rss_warm_kb'] = int(r[0]) if r.size else None
+        node['rss_growth_kb'] = int(r[-1] - r[0]) if r.size else None
+        node['rss_slope_kb_per_min'] = (float(np.polyfit(t, r, 1)[0] * 60.0)
+                                        if r.size > 2 else None)
+    return res
+
+
+# ----------------------------------------------------------------------------- all
+def machine_info():
+    info = {'python': platform.python_version(), 'platform': platform.platform(),
+            'cpus': os.cpu_count(), 'numpy': np.__version__}
+    try:
+        with open('/proc/cpuinfo', encoding='ascii', errors='replace') as fh:
+            info['cpu'] = next((ln.split(':', 1)[1].strip() for ln in fh
+                                if ln.startswith('model name')), platform.processor())
+    except OSError:
+        info['cpu'] = platform.processor()
+    try:
+        info['load_average'] = [round(v, 2) for v in os.getloadavg()]
+    except OSError:
+        pass
+    import scipy
+    info['scipy'] = scipy.__version__
+    try:
+        from importlib.metadata import version
+        info['rclpy'] = version('ros-jazzy-rclpy')
+    except Exception:  # a Jazzy install: no distribution metadata
+        info['rclpy'] = 'system'
+    info['rmw'] = os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp (default)')
+    info['OPENBLAS_NUM_THREADS'] = os.environ.get('OPENBLAS_NUM_THREADS')
+    return info
+
+
+def run_bench(quick=False, realtime=True, rates=REALTIME_RATES, seconds=None, soak=0.0,
+              baseline_executor='single', reliable=False, qos_depth=1, domain=None, log=None):
+    """Every section; returns the JSON-able result (with `targets`)."""
+    log = log or (lambda msg: None)
+    res = {'quick': quick, 'machine': machine_info()}
+    duration = 2.0 if quick else 40.0
+    log('closed-loop trajectory (ROS-free) ...')
+    traj = closed_loop_trajectory(duration)
+    warm = 10 if quick else 20
+    log('per-tick Riccati vs scipy ...')
+    # the controller's own problems: Jacobians at x̂ along the recorded closed loop; B(τ) of
+    # the input mode; Q, r, ρ of the scenario
+    c = traj['params']['controller']['ros__parameters']
+    states = traj['x_hat']
+    from mems_sim.models import make_model
+    model = make_model('vdp_duffing', input_mode=c.get('input_mode', 'voltage'))
+    Bs = [model.input_matrix(t) for t in traj['t']]
+    ric = benchmark_riccati(states=states, Bs=Bs, Q=np.diag(c['Q']), r=c['r'], rho=c['rho'],
+                            warmup=warm, include_robust=True)
+    ric['source'] = f'closed loop vdp_duffing, {len(states)} ticks of dt = 0.01'
+    res['riccati'] = ric
+    log('open-loop 1 kHz sequence ...')
+    res['riccati_1khz'] = benchmark_riccati(n_problems=200 if quick else 2000, seed=1,
+                                            include_robust=False, warmup=warm)
+    res['riccati_1khz']['source'] = 'open loop, 1 kHz ticks (scripts/bench_riccati.py)'
+    log('controller tick ...')
+    res['controller_tick'] = bench_controller_tick(traj)
+    log('H-infinity KF step ...')
+    res['kf_step'] = bench_kf_step(traj)
+    log('lockstep, ROS-free ...')
+    core_d = 4.0 if quick else 40.0
+    res['lockstep'] = {
+        'core_fast': bench_lockstep_core(core_d, fast=True),
+        'core_generic': bench_lockstep_core(1.0 if quick else 10.0, fast=False),
+    }
+    log('lockstep through the topics, one process ...')
+    ros_d = 0.5 if quick else 10.0
+    res['lockstep']['ros_full'] = bench_lockstep_ros(ros_d)
+    res['lockstep']['ros_trivial'] = bench_lockstep_ros(ros_d, trivial=True)
+    res['realtime'] = []
+    if realtime:
+        secs = seconds or (1.5 if quick else 6.0)
+        for rate in (rates[:1] if quick else rates):
+            for ex in (('events',) if quick else ('events', baseline_executor)):
+                log(f'realtime, 3 processes, {rate:g} Hz, {ex} executor ...')
+                res['realtime'].append(bench_realtime(rate, secs, ex, reliable, qos_depth,
+                                                      domain=domain))
+    if soak:
+        log(f'soak: {soak:g} s at 1 kHz ...')
+        res['soak'] = bench_soak(soak, reliable=reliable, qos_depth=qos_depth, domain=domain)
+    res['targets'] = targets(res)
+    return res
+
+
+def targets(res):
+    """Each target of the issue: value, target, met."""
+    out = {}
+    ric = res['riccati']
+    out['riccati_speedup'] = {'value': ric['ratio_median'], 'target': TARGETS['riccati_speedup'],
+                              'met': ric['ratio_median'] >= TARGETS['riccati_speedup']}
+    out['riccati_residual'] = {'value': ric['max_rel_residual'],
+                               'target': TARGETS['riccati_residual'],
+                               'met': ric['max_rel_residual'] <= TARGETS['riccati_residual']}
+    out['riccati_psd'] = {'value': f"{ric['n_psd_verified']}/{ric['n_ok']}",
+                          'target': 'all', 'met': ric['n_psd_verified'] == ric['n_ok']}
+    core = res['lockstep']['core_fast']['steps_per_s']
+    ros = res['lockstep']['ros_full']['steps_per_s']
+    t = TARGETS['lockstep_steps_per_s']
+    out['lockstep_core_steps_per_s'] = {'value': core, 'target': t, 'met': core >= t}
+    out['lockstep_ros_steps_per_s'] = {'value': ros, 'target': t, 'met': ros >= t}
+    rt = [r for r in res.get('realtime', ())
+          if r['rate_hz'] == 1000.0 and r['executor'] == 'events']
+    if rt:
+        r = rt[0]
+        p99 = r['latency']['p99_us']
+        out['realtime_1khz_in_time'] = {'value': r['in_time_fraction'],
+                                        'target': TARGETS['realtime_in_time'],
+                                        'met': (r['in_time_fraction'] or 0) >=
+                                        TARGETS['realtime_in_time']}
+        out['realtime_1khz_p99_us'] = {'value': p99, 'target': TARGETS['realtime_p99_us'],
+                                       'met': p99 is not None and p99 <= TARGETS['realtime_p99_us']}
+    if 'soak' in res:
+        growth = {k: v['rss_growth_kb'] for k, v in res['soak']['nodes'].items()}
+        out['soak_rss_growth_kb'] = {'value': growth, 'target': '<= 1% of RSS',
+                                     'met': all(g is not None and g <= 0.01 * v['rss_warm_kb']
+                                                for g, v in zip(growth.values(),
+                                                                res['soak']['nodes'].values()))}
+    return out
+
+
+def _f(v, fmt='.1f'):
+    return '-' if v is None else format(v, fmt)
+
+
+def format_table(res):
+    """The benchmark as a plain-text table."""
+    m = res['machine']
+    lines = [f"machine: {m.get('cpu')}, {m['cpus']} cores, load {m.get('load_average')}; "
+             f"Python {m['python']}, numpy {m['numpy']}, scipy {m['scipy']}, rclpy "
+             f"{m['rclpy']}, {m['rmw']}", '']
+    ric = res['riccati']
+    lines.append(f"per-tick Riccati (6.111), {ric['source']}")
+    lines.append('  ' + format_riccati_table(ric).replace('\n', '\n  '))
+    r1 = res['riccati_1khz']
+    lines.append(f"  {r1['source']}: per-tick {r1['pertick_median_us']:.1f} us (p99 "
+                 f"{r1['pertick_p99_us']:.1f}) vs scipy {r1['scipy_median_us']:.1f} us: "
+                 f"{r1['ratio_median']:.1f}x, max residual {r1['max_rel_residual']:.1e}")
+    lines.append('')
+    lines.append(f"{'tick (median / p99 us)':<44}{'project':>18}{'baseline':>18}{'ratio':>8}")
+    ct = res['controller_tick']
+    lines.append(f"{'controller tick: per-tick solver | scipy':<44}"
+                 f"{_f(ct['pertick']['median_us']):>9} /{_f(ct['pertick']['p99_us']):>7}"
+                 f"{_f(ct['scipy']['median_us']):>9} /{_f(ct['scipy']['p99_us']):>7}"
+                 f"{ct['ratio_median']:>7.1f}x")
+    kf = res['kf_step']
+    lines.append(f"{'H-inf KF step: scalar RK4 | numpy RK4':<44}"
+                 f"{_f(kf['hinf_kf']['median_us']):>9} /{_f(kf['hinf_kf']['p99_us']):>7}"
+                 f"{_f(kf['hinf_kf_generic_rk4']['median_us']):>9} /"
+                 f"{_f(kf['hinf_kf_generic_rk4']['p99_us']):>7}{kf['ratio_median']:>7.1f}x")
+    lines.append(f"{'  (filterpy EKF step, for reference)':<44}"
+                 f"{_f(kf['ekf_filterpy']['median_us']):>9} /{_f(kf['ekf_filterpy']['p99_us']):>7}")
+    lines.append(f"  max |x_hat fast - generic| {kf['max_abs_difference_fast_vs_generic']:.1e}, "
+                 f"max |u per-tick - scipy| {ct['max_abs_u_difference']:.1e}")
+    lines.append('')
+    ls = res['lockstep']
+    lines.append(f"{'lockstep, one process (steps/s)':<44}{'project':>18}{'baseline':>18}")
+    lines.append(f"{'ROS-free loop: scalar RK4 | numpy RK4':<44}"
+                 f"{ls['core_fast']['steps_per_s']:>18.0f}{ls['core_generic']['steps_per_s']:>18.0f}")
+    lines.append(f"{'through the topics: full | trivial work':<44}"
+                 f"{ls['ros_full']['steps_per_s']:>18.0f}{ls['ros_trivial']['steps_per_s']:>18.0f}")
+    if res.get('realtime'):
+        lines.append('')
+        lines.append('realtime, three processes (qos: '
+                     f"{'reliable' if res['realtime'][0]['reliable'] else 'best effort'}, depth "
+                     f"{res['realtime'][0]['qos_depth']})")
+        lines.append(f"{'rate':>6} {'executor':<8}{'achieved':>9}{'in time':>9}"
+                     f"{'p50 us':>8}{'p99 us':>8}{'max us':>8}  "
+                     f"{'CPU % plant/est/ctrl':<22}{'RSS MB plant/est/ctrl':<22}")
+        for r in res['realtime']:
+            nd, lat = r['nodes'], r['latency']
+            cpu = '/'.join(_f(100 * (nd.get(k, {}).get('cpu_fraction') or 0), '.0f')
+                           for k in ('plant', 'estimator', 'controller'))
+            rss = '/'.join(_f(nd.get(k, {}).get('rss_max_kb', 0) / 1024, '.0f')
+                           for k in ('plant', 'estimator', 'controller'))
+            it = r['in_time_fraction']
+            lines.append(f"{r['rate_hz']:>6.0f} {r['executor']:<8}"
+                         f"{_f(r['achieved_rate_hz'], '.0f'):>9}"
+                         f"{_f(None if it is None else 100 * it, '.1f'):>8}%"
+                         f"{_f(lat['p50_us'], '.0f'):>8}{_f(lat['p99_us'], '.0f'):>8}"
+                         f"{_f(lat['max_us'], '.0f'):>8}  {cpu:<22}{rss:<22}")
+    if 'soak' in res:
+        s = res['soak']
+        lines.append('')
+        lines.append(f"soak {s['seconds']:g} s at {s['rate_hz']:g} Hz ({s['ticks']} ticks): in "
+                     f"time {_f(100 * (s['in_time_fraction'] or 0), '.1f')}%, p99 "
+                     f"{_f(s['latency']['p99_us'], '.0f')} us")
+        for k in ('plant', 'estimator', 'controller'):
+            v = s['nodes'].get(k)
+            if v:
+                lines.append(f"  {k:<11} RSS after warm-up {v['rss_warm_kb']} kB, at the end "
+                             f"{v['rss_last_kb']} kB: growth {v['rss_growth_kb']} kB "
+                             f"({_f(v['rss_slope_kb_per_min'], '.0f')} kB/min)")
+    lines.append('')
+    lines.append('targets:')
+    for name, t in res['targets'].items():
+        v = t['value']
+        vs = (f'{v:.4g}' if isinstance(v, float) else str(v))
+        lines.append(f"  {name:<30}{vs:>14}  target {t['target']!s:<14} "
+                     f"{'met' if t['met'] else 'NOT met'}")
+    return '\n'.join(lines)
+
+
+def add_arguments(parser):
+    parser.add_argument('--json', metavar='FILE', help='write the results as JSON')
+    parser.add_argument('--quick', action='store_true',
+                        help='tiny sizes (a smoke test, ~30 s): not for the figures')
+    parser.add_argument('--no-realtime', action='store_true',
+                        help='skip the three-process realtime runs')
+    parser.add_argument('--rates', type=float, nargs='+', default=list(REALTIME_RATES),
+                        help='realtime plant rates in Hz (default 250 500 1000)')
+    parser.add_argument('--seconds', type=float,
+                        help='wall seconds per realtime run (default 6; quick 1.5)')
+    parser.add_argument('--soak', type=float, default=0.0, metavar='SECONDS',
+                        help='also a long 1 kHz realtime run sampling RSS (e.g. 300)')
+    parser.add_argument('--reliable', action='store_true',
+                        help='realtime runs with reliable QoS (default best effort)')
+    parser.add_argument('--qos-depth', type=int, default=1,
+                        help='history depth of the loop topics in the realtime runs (default 1)')
+    parser.add_argument('--baseline-executor', choices=('single',), default='single',
+                        help='executor of the realtime baseline runs')
+    parser.add_argument('--domain', type=int,
+                        help='ROS_DOMAIN_ID of the realtime node processes (default: a '
+                        'private one, 150 + pid % 50)')
+    return parser
+
+
+def cmd_bench(args):
+    def log(msg):
+        print(msg, file=sys.stderr, flush=True)
+    res = run_bench(quick=args.quick, realtime=not args.no_realtime, rates=tuple(args.rates),
+                    seconds=args.seconds, soak=args.soak, reliable=args.reliable,
+                    qos_depth=args.qos_depth, baseline_executor=args.baseline_executor,
+                    domain=args.domain, log=log)
+    print(format_table(res))
+    if args.json:
+        with open(args.json, 'w', encoding='utf-8') as fh:
+            json.dump(res, fh, indent=2, default=_json_default)
+    return 0
+
+
+def _json_default(o):
+    if hasattr(o, 'item'):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def main(argv=None):
+    parser = add_arguments(argparse.ArgumentParser(prog='mems bench', description=__doc__
+                                                   .split('\n\n')[0]))
+    return cmd_bench(parser.parse_args(argv))
+
+
+if __name__ == '__main__':
+    sys.exit(main())

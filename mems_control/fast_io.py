@@ -1,0 +1,255 @@
+"""JointState on the loop topics without rclpy's Python message objects (DESIGN.md §5).
+
+rclpy converts every received sensor_msgs/JointState into Python objects (Header, Time, a
+list of str, three array.array) and every published one back: ~40 µs to take one message and
+~25 µs to build and convert one on this kind of machine, more than the DDS transport itself.
+The loop nodes therefore subscribe their loop topics with ``raw=True`` (the CDR bytes) and
+publish bytes they serialize themselves; the wire format is the standard one, so any other
+subscriber (the recorder, `ros2 topic echo`, the tests) sees ordinary JointState messages.
+
+* `JointStateEncoder(names, field)`: a publisher's fixed layout (names, which of
+  position/effort carries the values); `encode(stamp_ns, values)` → CDR bytes, ~2 µs.
+* `decode(data)` → (stamp_ns, names, position, velocity, effort), ~4 µs; anything but plain
+  little-endian CDR (XCDR1, encapsulation 0x0001) goes through rclpy's deserializer.
+* `JointStateReader(names, field).read(msg)` → (stamp_ns, validated values) from raw bytes
+  or a message object, with the same rejections as `ros_io.read_joint_state`; bytes laid out
+  as the encoder writes them are read at fixed offsets (~3 µs).
+* `writer(names, field)` / `reader(names, field)` / `raw()`: what the nodes use.
+
+`ENABLED` is decided once per process by `self_test()`: the encoder's bytes must deserialize
+with rclpy to the same message, and rclpy's bytes must decode to the same fields; otherwise
+(another RMW's encoding, say) the nodes use message objects as before. ``MEMS_FAST_IO=0`` in
+the environment turns it off.
+"""
+import math
+import os
+import struct
+
+import numpy as np
+
+from mems_control.ros_io import InputRejected, NS_PER_S, joint_state, values_by_name
+
+_CDR_LE = b'\x00\x01\x00\x00'
+_U32 = struct.Struct('<I')
+_STAMP = struct.Struct('<iI')
+FIELDS = ('position', 'velocity', 'effort')
+
+
+def _pad(n, align):
+    return (-n) % align
+
+
+class JointStateEncoder:
+    """CDR serializer of JointState for fixed `names`, the values in `field`."""
+
+    def __init__(self, names, field='position'):
+        if field not in FIELDS:
+            raise ValueError(f'field must be one of {FIELDS}, got {field!r}')
+        self.names = tuple(names)
+        self.field = field
+        n = len(self.names)
+        body = bytearray()
+        p = 8                                   # stamp (sec, nanosec) written per message
+        body += _U32.pack(1) + b'\x00'          # frame_id = '' (length 1: the NUL)
+        p += 5
+        pad = _pad(p, 4)
+        body += b'\x00' * pad
+        p += pad
+        body += _U32.pack(n)
+        p += 4
+        for nm in self.names:
+            pad = _pad(p, 4)
+            raw = nm.encode('utf-8') + b'\x00'
+            body += b'\x00' * pad + _U32.pack(len(raw)) + raw
+            p += pad + 4 + len(raw)
+        self._values_at = None
+        tail = bytearray()
+        target = body
+        for f in FIELDS:
+            count = n if f == field else 0
+            pad = _pad(p, 4)
+            target += b'\x00' * pad + _U32.pack(count)
+            p += pad + 4
+            if count:
+                pad = _pad(p, 8)
+                target += b'\x00' * pad
+                p += pad
+                p += 8 * count
+                target = tail                   # the values go between body and tail
+        self._body = bytes(body)
+        self._tail = bytes(tail)
+        self._vals = struct.Struct(f'<{n}d')
+        self.size = 4 + p
+
+    def encode(self, stamp_ns, values):
+        """CDR bytes of the JointState (stamp, names, `values` in `field`)."""
+        sec, nsec = divmod(int(stamp_ns), NS_PER_S)
+        return b''.join((_CDR_LE, _STAMP.pack(sec, nsec), self._body,
+                         self._vals.pack(*values), self._tail))
+
+
+def decode(data):
+    """(stamp_ns, names, position, velocity, effort) of serialized JointState bytes."""
+    if data[:2] != b'\x00\x01':               # not little-endian plain CDR: use rclpy's
+        return _decode_rclpy(data)
+    unpack = struct.unpack_from
+    b = 4                                      # CDR alignment origin: after the encapsulation
+    sec, nsec = _STAMP.unpack_from(data, b)
+    flen, = unpack('<I', data, b + 8)
+    p = 12 + flen
+    p += _pad(p, 4)
+    count, = unpack('<I', data, b + p)
+    p += 4
+    names = []
+    for _ in range(count):
+        p += _pad(p, 4)
+        slen, = unpack('<I', data, b + p)
+        p += 4
+        names.append(data[b + p:b + p + slen - 1].decode('utf-8'))
+        p += slen
+    arrays = []
+    for _ in FIELDS:
+        p += _pad(p, 4)
+        count, = unpack('<I', data, b + p)
+        p += 4
+        if count:
+            p += _pad(p, 8)
+            arrays.append(unpack(f'<{count}d', data, b + p))
+            p += 8 * count
+        else:
+            arrays.append(())
+    if b + p > len(data):
+        raise struct.error('truncated JointState')
+    return sec * NS_PER_S + nsec, tuple(names), arrays[0], arrays[1], arrays[2]
+
+
+def _decode_rclpy(data):
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    msg = deserialize_message(data, JointState)
+    return _fields(msg)
+
+
+def _fields(msg):
+    st = msg.header.stamp
+    return (int(st.sec) * NS_PER_S + int(st.nanosec), tuple(msg.name), tuple(msg.position),
+            tuple(msg.velocity), tuple(msg.effort))
+
+
+class JointStateView:
+    """Stamp and validated values of a received JointState (message object or CDR bytes)."""
+
+    __slots__ = ('stamp_ns', 'names', '_fields')
+
+    def __init__(self, msg):
+        if isinstance(msg, (bytes, bytearray, memoryview)):
+            try:
+                f = decode(bytes(msg))
+            except (struct.error, UnicodeDecodeError, ValueError):
+                f = _decode_rclpy(bytes(msg))
+        else:
+            f = _fields(msg)
+        self.stamp_ns, self.names = f[0], f[1]
+        self._fields = f[2:]
+
+    def read(self, names, field='position'):
+        """The values of `names` in `field`, validated as `ros_io.read_joint_state` does."""
+        return values_by_name(self.names, self._fields[FIELDS.index(field)], names, field)
+
+
+class JointStateReader:
+    """A subscription's reader: `read(msg)` → (stamp_ns, values as a float array), validated
+    as `ros_io.read_joint_state` does (InputRejected with the reason). `msg` is raw CDR bytes
+    or a message object. Bytes laid out as `JointStateEncoder(names, field)` writes them (the
+    other loop nodes) are read at fixed offsets; anything else is decoded in full."""
+
+    def __init__(self, names, field='position'):
+        self.names = tuple(names)
+        self.field = field
+        enc = JointStateEncoder(self.names, field)
+        self._size = enc.size
+        self._body = enc._body
+        self._body_end = 12 + len(enc._body)
+        self._vals = enc._vals
+        self._tail = enc._tail
+        self._tail_at = self._body_end + enc._vals.size
+
+    def read(self, msg):
+        if isinstance(msg, bytes):
+            if (len(msg) >= self._size and msg[:2] == b'\x00\x01'
+                    and msg[12:self._body_end] == self._body
+                    and msg[self._tail_at:self._tail_at + len(self._tail)] == self._tail):
+                sec, nsec = _STAMP.unpack_from(msg, 4)
+                values = self._vals.unpack_from(msg, self._body_end)
+                for v in values:
+                    if not math.isfinite(v):
+                        raise InputRejected('non_finite', f'{self.field} {list(values)}')
+                return sec * NS_PER_S + nsec, np.array(values)
+            view = JointStateView(msg)
+            return view.stamp_ns, view.read(self.names, self.field)
+        from mems_control.ros_io import read_joint_state, stamp_to_ns
+        return stamp_to_ns(msg.header.stamp), read_joint_state(msg, self.names, self.field)
+
+
+def self_test():
+    """True if this process's rclpy serializes JointState as this module does."""
+    try:
+        from rclpy.serialization import deserialize_message, serialize_message
+        from sensor_msgs.msg import JointState
+        cases = [(('x1', 'x3'), 'position', (0.25, -1.5e-300)),
+                 (('x1', 'x2', 'x3', 'x4'), 'position', (1.0, -2.0, 3.5, math.pi)),
+                 (('voltage',), 'effort', (-12.75,)),
+                 (('x', 'v', 'q'), 'position', (0.1, 0.2, 0.3)),
+                 (('abcde',), 'velocity', (7.0,))]
+        stamp = 1_234_567_891_011
+        for names, field, values in cases:
+            enc = JointStateEncoder(names, field)
+            ours = enc.encode(stamp, values)
+            msg = deserialize_message(ours, JointState)
+            kw = {field: values}
+            ref = joint_state(names, stamp, **kw)
+            if (msg.header.stamp != ref.header.stamp or list(msg.name) != list(names)
+                    or msg.header.frame_id != ''
+                    or any(list(getattr(msg, f)) != list(getattr(ref, f)) for f in FIELDS)):
+                return False
+            if decode(serialize_message(ref)) != _fields(ref):
+                return False
+            if decode(ours) != _fields(ref):
+                return False
+        return True
+    except Exception:  # any surprise: message objects, as before
+        return False
+
+
+_ENABLED = None
+
+
+def enabled():
+    """Whether the loop nodes use raw CDR I/O in this process (decided once)."""
+    global _ENABLED
+    if _ENABLED is None:
+        _ENABLED = os.environ.get('MEMS_FAST_IO', '1') != '0' and self_test()
+    return _ENABLED
+
+
+def writer(names, field='position'):
+    """f(stamp_ns, values) → what a loop publisher publishes: CDR bytes when `enabled()`,
+    else a JointState message (the values in `field`, for the fixed `names`)."""
+    names = tuple(names)
+    if enabled():
+        encode = JointStateEncoder(names, field).encode
+
+        def write(stamp_ns, values):
+            return encode(stamp_ns, values.tolist() if hasattr(values, 'tolist') else values)
+        return write
+    return lambda stamp_ns, values: joint_state(names, stamp_ns, **{field: values})
+
+
+def reader(names, field='position'):
+    """`JointStateReader(names, field).read`: msg (bytes or message) → (stamp_ns, values)."""
+    return JointStateReader(names, field).read
+
+
+def raw():
+    """The `raw` argument of the loop nodes' JointState subscriptions."""
+    return enabled()

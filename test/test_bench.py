@@ -1,0 +1,67 @@
+"""`mems bench` on a tiny configuration (no timing asserted: only that it runs and reports),
+and the plant's timing summary (`stats_file`) and latency diagnostics."""
+import json
+import os
+import subprocess
+import sys
+
+import ros_env  # noqa: F401  (isolation before rclpy starts)
+from mems_control.cli.run import LoopSession, prepare_params
+
+SECTIONS = ('machine', 'riccati', 'riccati_1khz', 'controller_tick', 'kf_step', 'lockstep',
+            'realtime', 'targets')
+
+
+def test_mems_bench_quick_writes_the_table_and_valid_json(tmp_path):
+    out = tmp_path / 'bench.json'
+    proc = subprocess.run(
+        [sys.executable, '-m', 'mems_control.cli.main', 'bench', '--quick', '--json', str(out),
+         '--domain', os.environ['ROS_DOMAIN_ID']],
+        env=ros_env.subprocess_env(), capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert 'Traceback' not in proc.stderr, proc.stderr[-3000:]
+    for needle in ('per-tick Riccati', 'controller tick', 'H-inf KF step', 'lockstep',
+                   'realtime, three processes', 'targets:'):
+        assert needle in proc.stdout, (needle, proc.stdout)
+    res = json.loads(out.read_text())
+    for key in SECTIONS:
+        assert key in res, key
+    ric = res['riccati']
+    for key in ('pertick_median_us', 'pertick_p99_us', 'scipy_median_us', 'scipy_p99_us',
+                'ratio_median', 'max_rel_residual', 'max_rel_disagreement', 'n_psd_verified'):
+        assert key in ric, key
+    assert ric['n_ok'] == ric['n_psd_verified'] == ric['n_problems'] > 0
+    assert ric['max_rel_residual'] <= 1e-9            # accuracy, not speed
+    assert res['kf_step']['max_abs_difference_fast_vs_generic'] == 0.0
+    assert res['controller_tick']['pertick']['median_us'] > 0
+    ls = res['lockstep']
+    for key in ('core_fast', 'core_generic', 'ros_full', 'ros_trivial'):
+        assert ls[key]['steps_per_s'] > 0 and ls[key]['steps'] > 0, key
+    (rt,) = res['realtime']
+    assert rt['ticks'] > 0 and rt['achieved_rate_hz'] > 0
+    assert rt['latency']['count'] > 0 and rt['latency']['p99_us'] is not None
+    assert 0.0 <= rt['in_time_fraction'] <= 1.0
+    assert set(rt['nodes']) == {'plant', 'estimator', 'controller'}
+    for node in rt['nodes'].values():
+        assert node['rss_max_kb'] > 0 and node['cpu_fraction'] is not None
+    for name in ('riccati_speedup', 'riccati_residual', 'riccati_psd',
+                 'lockstep_core_steps_per_s', 'lockstep_ros_steps_per_s'):
+        assert set(res['targets'][name]) == {'value', 'target', 'met'}, name
+
+
+def test_plant_stats_file_and_latency_diagnostics(tmp_path):
+    stats = tmp_path / 'plant_stats.json'
+    params = prepare_params('vdp_duffing', duration=0.5,
+                            overrides=[f'plant.stats_file={stats}', '*.qos_depth=1'])
+    with LoopSession(params, str(tmp_path / 'p.yaml')) as s:
+        s.start()
+        s.spin_until(lambda: s.plant.finished, 120)
+        s.drain()
+        _, _, values = s.plant.diagnostic_values()
+        assert s.plant.qos.depth == 1 and s.controller.qos.depth == 1
+    assert values['answered'] == 50 and values['latency_p99_us'] > 0
+    summary = json.loads(stats.read_text())
+    assert summary['mode'] == 'lockstep' and summary['samples'] == 50
+    assert summary['latency']['count'] == 50 and summary['latency']['p50_us'] > 0
+    assert summary['in_time_fraction'] is None            # a realtime figure
+    assert summary['qos_depth'] == 1 and summary['cpu_s'] > 0
