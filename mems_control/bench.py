@@ -728,7 +728,7 @@ def format_table(res):
         vs = (f'{v:.4g}' if isinstance(v, float) else str(v))
         lines.append(f"  {name:<30}{vs:>14}  target {t['target']!s:<14} "
                      f"{'met' if t['met'] else 'NOT met'}")
-    return '\n'.join(lines)
+    return '\n'.join(ln.rstrip() for ln in lines)
 
 
 def add_arguments(parser):
@@ -751,7 +751,7 @@ def add_arguments(parser):
                         help='executor of the realtime baseline runs')
     parser.add_argument('--domain', type=int,
                         help='ROS_DOMAIN_ID of the realtime node processes (default: a '
-                        'private one, 150 + pid % 50)')
+                        'private one, 150 + pid %% 50)')
     return parser
 
 

@@ -65,3 +65,11 @@ def test_plant_stats_file_and_latency_diagnostics(tmp_path):
     assert summary['latency']['count'] == 50 and summary['latency']['p50_us'] > 0
     assert summary['in_time_fraction'] is None            # a realtime figure
     assert summary['qos_depth'] == 1 and summary['cpu_s'] > 0
+
+
+def test_mems_bench_help():
+    proc = subprocess.run([sys.executable, '-m', 'mems_control.cli.main', 'bench', '--help'],
+                          env=ros_env.subprocess_env(), capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert '--soak' in proc.stdout and '--json' in proc.stdout

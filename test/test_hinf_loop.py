@@ -190,8 +190,10 @@ def test_three_processes_complete_a_short_scenario(tmp_path):
     ex.add_node(node)
     try:
         for name, mod in mods.items():
-            # start_delay: time for this listener to discover the nodes before sample 0
-            extra = (['-p', 'duration:=3.0', '-p', 'start_delay:=1.5'] if name == 'plant'
+            # start_delay: time for this listener to discover the nodes before sample 0. The
+            # 300 lockstep steps take well under a second now; when Fast DDS misses the first
+            # burst of participant announcements the next comes ~3 s later: wait past it.
+            extra = (['-p', 'duration:=3.0', '-p', 'start_delay:=4.0'] if name == 'plant'
                      else [])
             procs[name] = subprocess.Popen(
                 [sys.executable, '-m', mod, '--ros-args', '--params-file', params_file,
