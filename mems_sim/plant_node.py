@@ -18,7 +18,8 @@ from sensor_msgs.msg import JointState
 
 from mems_control import fast_io
 from mems_control.latency import LatencyStats
-from mems_control.nodes.base import ERROR, OK, LoopNode, model_from_values, model_param_specs
+from mems_control.nodes.base import (ERROR, OK, LoopNode, loop_io_specs, model_from_values,
+                                      model_param_specs)
 from mems_control.nodes.runtime import main_for
 from mems_control.params import Param
 from mems_control.ros_io import InputRejected, ns_to_stamp
@@ -58,12 +59,7 @@ def plant_params(model_name):
               read_only=True),
         Param('start_delay', 0.2, 'Wall seconds to wait after the topics connect.', lo=0.0,
               hi=60.0, read_only=True),
-        Param('reliable', True, 'Reliable QoS on the loop topics (else best effort).', 'bool',
-              read_only=True),
-        Param('qos_depth', 10, 'History depth (keep last) of the loop topics.', 'int', lo=1,
-              hi=100000, read_only=True),
-        Param('diagnostics_period', 1.0, 'Wall seconds between /diagnostics messages.',
-              lo=0.01, hi=3600.0, read_only=True),
+        *loop_io_specs(),
         Param('stats_file', '', 'If set: write a JSON timing summary (rate, ticks answered in '
               'time, sense-to-actuate latency) to this path when the node is destroyed.',
               'str', read_only=True),

@@ -26,6 +26,18 @@ def model_param_specs(model_name, with_physics=True):
     return specs
 
 
+def loop_io_specs():
+    """QoS and diagnostics parameters every loop node has."""
+    return [
+        Param('reliable', True, 'Reliable QoS on the loop topics (else best effort).', 'bool',
+              read_only=True),
+        Param('qos_depth', 10, 'History depth (keep last) of the loop topics.', 'int', lo=1,
+              hi=100000, read_only=True),
+        Param('diagnostics_period', 1.0, 'Wall seconds between /diagnostics messages.',
+              lo=0.01, hi=3600.0, read_only=True),
+    ]
+
+
 def model_from_values(model_name, values):
     """The model built from a candidate parameter dict (ValueError when invalid)."""
     fields = [f.name for f in dataclasses.fields(MODELS[model_name]().params)]

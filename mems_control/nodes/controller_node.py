@@ -22,7 +22,8 @@ from sensor_msgs.msg import JointState
 
 from mems_control.controllers.hinf import METHODS, HInfController, validate_weight_matrix
 from mems_control.nodes import actuator_methods
-from mems_control.nodes.base import OK, WARN, LoopNode, model_from_values, model_param_specs
+from mems_control.nodes.base import (OK, WARN, LoopNode, loop_io_specs, model_from_values,
+                                      model_param_specs)
 from mems_control.nodes.runtime import main_for
 from mems_control.params import ConfigError, Param
 from mems_control import fast_io
@@ -67,12 +68,7 @@ def controller_params(model_name):
         *reference_params(),
         Param('rho_min_period', 1.0, 'Wall seconds between ρ_min evaluations (0: off).',
               lo=0.0, hi=3600.0, read_only=True),
-        Param('reliable', True, 'Reliable QoS on the loop topics (else best effort).', 'bool',
-              read_only=True),
-        Param('qos_depth', 10, 'History depth (keep last) of the loop topics.', 'int', lo=1,
-              hi=100000, read_only=True),
-        Param('diagnostics_period', 1.0, 'Wall seconds between /diagnostics messages.',
-              lo=0.01, hi=3600.0, read_only=True),
+        *loop_io_specs(),
     ]
 
 
@@ -82,12 +78,7 @@ def adaptive_fuzzy_params(model_name):
         Param('method', 'adaptive_fuzzy', 'Control law.', 'str', choices=('adaptive_fuzzy',),
               read_only=True),
         *actuator_methods.controller_specs(),
-        Param('reliable', True, 'Reliable QoS on the loop topics (else best effort).', 'bool',
-              read_only=True),
-        Param('qos_depth', 10, 'History depth (keep last) of the loop topics.', 'int', lo=1,
-              hi=100000, read_only=True),
-        Param('diagnostics_period', 1.0, 'Wall seconds between /diagnostics messages.',
-              lo=0.01, hi=3600.0, read_only=True),
+        *loop_io_specs(),
     ]
 
 

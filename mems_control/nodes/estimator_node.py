@@ -19,7 +19,8 @@ from sensor_msgs.msg import JointState
 
 from mems_control.estimators import ESTIMATORS, make_estimator
 from mems_control.nodes import actuator_methods
-from mems_control.nodes.base import OK, WARN, LoopNode, model_from_values, model_param_specs
+from mems_control.nodes.base import (OK, WARN, LoopNode, loop_io_specs, model_from_values,
+                                      model_param_specs)
 from mems_control.nodes.runtime import main_for
 from mems_control.params import ConfigError, Param
 from mems_control import fast_io
@@ -39,12 +40,7 @@ def common_params(model_name, method):
               read_only=True),
         Param('command_wait', 0.5, 'Wall seconds a measurement waits for its command.',
               lo=0.0, hi=60.0),
-        Param('reliable', True, 'Reliable QoS on the loop topics (else best effort).', 'bool',
-              read_only=True),
-        Param('qos_depth', 10, 'History depth (keep last) of the loop topics.', 'int', lo=1,
-              hi=100000, read_only=True),
-        Param('diagnostics_period', 1.0, 'Wall seconds between /diagnostics messages.',
-              lo=0.01, hi=3600.0, read_only=True),
+        *loop_io_specs(),
     ]
 
 
