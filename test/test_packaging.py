@@ -18,7 +18,7 @@ import pytest
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PKG = 'mems_control'
-DOMAIN_ID = 100 + os.getpid() % 100
+from ros_env import DOMAIN_ID  # noqa: E402  (a private domain, claimed by lock file)
 BUILD_TIMEOUT = 600
 
 try:

@@ -8,7 +8,7 @@ speed (except the realtime rate test, whose bound is stated).
 import os
 
 # Isolation before rclpy is initialized: a private domain per test process, this host only.
-DOMAIN_ID = 100 + os.getpid() % 100          # valid ids are 0..232
+from ros_env import DOMAIN_ID  # noqa: E402  (a private domain, claimed by lock file)
 os.environ['ROS_DOMAIN_ID'] = str(DOMAIN_ID)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
