@@ -28,12 +28,12 @@ inverse does not exist the step is done with θ = 0 (P = P⁻) and counted as a 
 
 No rclpy here: plain numpy/scipy, driven by the estimator node or by scripts and tests.
 """
-import math
 
 import numpy as np
 import scipy.linalg
 from scipy.linalg.lapack import dpotrf, dtrtri
 
+from mems_sim.models.params import check_finite as check_scalar  # the one number check
 from mems_sim.integrate import integrate_period
 
 TRANSITIONS = ('rk4', 'expm')
@@ -140,16 +140,6 @@ def check_y(y, m):
     if not np.isfinite(a).all():
         raise ValueError(f'measurement must be finite, got {a.tolist()}')
     return a
-
-
-def check_scalar(name, value):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f'{name} must be a number, got {value!r}') from None
-    if not math.isfinite(v):
-        raise ValueError(f'{name} must be finite, got {value!r}')
-    return v
 
 
 class _FilterBase:

@@ -17,7 +17,6 @@ import sys
 import threading
 import time
 
-import numpy as np
 from sensor_msgs.msg import JointState
 
 from mems_control.controllers.hinf import METHODS, HInfController, validate_weight_matrix
