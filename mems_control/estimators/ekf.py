@@ -52,14 +52,9 @@ class FilterpyEKF(_FilterBase):
 
     def reset(self, x0=None, P0=None):
         """Back to the prior (x0, P0); the next step does no time update."""
-        if x0 is not None:
-            self._x0 = self._check_x('x0', x0)
-        if P0 is not None:
-            self._P0 = check_matrix('P0', P0, self.n)
+        self._reset_prior(x0, P0)
         self.kf.x = self._x0.reshape(-1, 1).copy()
         self.kf.P = self._P0.copy()
-        self._x_prior, self._P_prior = self._x0.copy(), self._P0.copy()
-        self._started = False
 
     @property
     def x(self):
@@ -68,14 +63,6 @@ class FilterpyEKF(_FilterBase):
     @property
     def P(self):
         return self.kf.P.copy()
-
-    @property
-    def x_prior(self):
-        return self._x_prior.copy()
-
-    @property
-    def P_prior(self):
-        return self._P_prior.copy()
 
     def set_Q(self, Q):
         self._Q = check_matrix('Q', Q, self.n)

@@ -199,21 +199,39 @@ class _FilterBase:
     def R(self):
         return self._R.copy()
 
-    def check_Q(self, Q):
-        """(ok, reason) for a new process covariance Q (n×n SPD)."""
+    @property
+    def x_prior(self):
+        return self._x_prior.copy()
+
+    @property
+    def P_prior(self):
+        return self._P_prior.copy()
+
+    def _reset_prior(self, x0, P0):
+        """Take a new (x0, P0) if given; the prior is back at (x0, P0)."""
+        if x0 is not None:
+            self._x0 = self._check_x('x0', x0)
+        if P0 is not None:
+            self._P0 = check_matrix('P0', P0, self.n)
+        self._x_prior, self._P_prior = self._x0.copy(), self._P0.copy()
+        self._started = False
+
+    @staticmethod
+    def _ok(name, value, size):
+        """(ok, reason) of `check_matrix`: size×size symmetric positive definite."""
         try:
-            check_matrix('Q', Q, self.n)
+            check_matrix(name, value, size)
         except ValueError as e:
             return False, str(e)
         return True, ''
 
+    def check_Q(self, Q):
+        """(ok, reason) for a new process covariance Q (n×n SPD)."""
+        return self._ok('Q', Q, self.n)
+
     def check_R(self, R):
         """(ok, reason) for a new measurement covariance R (m×m SPD)."""
-        try:
-            check_matrix('R', R, self.m)
-        except ValueError as e:
-            return False, str(e)
-        return True, ''
+        return self._ok('R', R, self.m)
 
 
 # ----------------------------------------------------------------------------- H∞ KF
@@ -241,15 +259,9 @@ class HInfinityKalmanFilter(_FilterBase):
     # -- state
     def reset(self, x0=None, P0=None):
         """Back to the prior (x0, P0); the next step does no time update. Counters kept."""
-        if x0 is not None:
-            self._x0 = self._check_x('x0', x0)
-        if P0 is not None:
-            self._P0 = check_matrix('P0', P0, self.n)
+        self._reset_prior(x0, P0)
         self._x = self._x0.copy()
         self._P = self._P0.copy()
-        self._x_prior = self._x0.copy()
-        self._P_prior = self._P0.copy()
-        self._started = False
         self.last_innovation = np.zeros(self.m)
         self.last_theta_ok = True
 
@@ -262,14 +274,6 @@ class HInfinityKalmanFilter(_FilterBase):
     def P(self):
         """Posterior covariance P⁻(k) D(k) = M(k)⁻¹."""
         return self._P.copy()
-
-    @property
-    def x_prior(self):
-        return self._x_prior.copy()
-
-    @property
-    def P_prior(self):
-        return self._P_prior.copy()
 
     @property
     def theta(self):
@@ -324,11 +328,7 @@ class HInfinityKalmanFilter(_FilterBase):
 
     def check_W(self, W):
         """(ok, reason) for a new weight W (n×n SPD)."""
-        try:
-            check_matrix('W', W, self.n)
-        except ValueError as e:
-            return False, str(e)
-        return True, ''
+        return self._ok('W', W, self.n)
 
     def set_W(self, W):
         self._W = check_matrix('W', W, self.n)
