@@ -27,6 +27,9 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.linalg import lapack as _lapack
 
+from mems_control.riccati_kernels import assemble_hamiltonian, newton_verify
+from mems_sim import jit
+
 __all__ = [
     "CareSolution",
     "HamiltonianTest",
@@ -485,6 +488,10 @@ class PerTickRiccatiSolver:
     result has ``ok=False`` and ``last_valid`` keeps the last ok P (the
     caller decides).
 
+    With ``mems_sim.jit.ENABLED`` (numba) the Hamiltonian assembly and each
+    Newton + verification run as one compiled call (``riccati_kernels``);
+    the Schur solve and the fallback stay on LAPACK / scipy.
+
     Counters: ``calls``, ``fast_ok``, ``fallbacks`` (calls that needed
     solve_hinf_care), ``failures`` (calls returning ok=False).
 
@@ -715,9 +722,13 @@ class PerTickRiccatiSolver:
         wrl = wr.tolist()
         max_re = max(wrl) if info == 0 else math.nan
         stable = max_re < -STAB_RTOL * max(1.0, max(map(abs, wrl)))
-        ok = bool(psd and stable and res <= self.tol)
         K = np.dot(B.T, P)
         K *= 1.0 / r
+        return self._verified(A, B, P, K, psd, stable, res, min_eig, max_re, method, iters)
+
+    def _verified(self, A, B, P, K, psd, stable, res, min_eig, max_re, method, iters):
+        """The CareSolution of a verified candidate (ok iff PSD, stable, residual <= tol)."""
+        ok = bool(psd and stable and res <= self.tol)
         msg = ""
         if not ok:
             parts = []
@@ -730,6 +741,30 @@ class PerTickRiccatiSolver:
             msg = "; ".join(parts)
         return CareSolution(P, ok, bool(psd), bool(stable), res, min_eig, max_re, method,
                             iters, msg, K, (A, B))
+
+    def _refine(self, qn, A, B, r, warm):
+        """Newton-Kleinman from P = X[n:] and, if it converged, the verification.
+
+        Returns (CareSolution or None when Newton did not converge, Newton steps). With
+        `mems_sim.jit.ENABLED` (and the Kronecker form) one compiled call does both
+        (`riccati_kernels.newton_verify`); else `_newton` and `_fast_verify`.
+        """
+        if jit.ENABLED and self._kron:
+            if not B.flags.writeable:          # the kernel's signature takes writeable arrays
+                B = B.copy()
+            conv, res, k, den, P, K, psd, stable, min_eig, max_re = newton_verify(
+                self._H3, self._Pv, warm, self._den, qn, self.tol, self.newton_target,
+                self.max_newton, PSD_RTOL, STAB_RTOL, B, float(r))
+            self._den = den
+            if not conv:
+                return None, k
+            method = "newton" if warm else ("schur" if k == 0 else "schur+newton")
+            return self._verified(A, B, P, K, psd, stable, res, min_eig, max_re, method, k), k
+        conv, res, k = self._newton(qn, warm=warm)
+        if not conv:
+            return None, k
+        method = "newton" if warm else ("schur" if k == 0 else "schur+newton")
+        return self._fast_verify(A, B, r, res, method, k), k
 
     def _done(self, sol: CareSolution) -> CareSolution:
         if sol.ok:
@@ -771,6 +806,13 @@ class PerTickRiccatiSolver:
             L = _as_L(L, n)
 
         # H3 = [[A, -G], [A, 0], [0, -G], [Q, A^T]],  G = (2/r) B B^T - (1/rho^2) L L^T
+        if (jit.ENABLED and self._kron and L is None and A.flags.writeable
+                and B.flags.writeable and Q.flags.writeable):
+            finite, qn = assemble_hamiltonian(A, B, Q, float(r), self._cvec[0], self._H3)
+            if not finite:
+                return self._done(CareSolution(P=None, ok=False, method="per-tick",
+                                               message="non-finite (or overflowing) input A, B, Q or L"))
+            return self._fast_path(A, B, Q, r, rho, L, qn)
         if r != self._r_c:
             self._r_c = r
             nn = n * n
@@ -786,8 +828,10 @@ class PerTickRiccatiSolver:
                 self._H_mG += LL
                 self._H_mG2 += LL
         qn = math.sqrt(float(np.vdot(Q, Q)))
+        return self._fast_path(A, B, Q, r, rho, L, qn)
 
-        # ---- fast path: warm (extrapolated) Newton, then ordered Schur + Newton
+    def _fast_path(self, A, B, Q, r, rho, L, qn) -> CareSolution:
+        """From H3: warm (extrapolated) Newton, then ordered Schur + Newton, then fallback."""
         sol = None
         Pv = self._Pv
         if self._P is not None:
@@ -796,20 +840,18 @@ class PerTickRiccatiSolver:
                 Pv -= self._P_prev
             else:
                 np.copyto(Pv, self._P)
-            conv, res, k = self._newton(qn, warm=True)
+            sol, k = self._refine(qn, A, B, r, warm=True)
             self.newton_steps += k
-            if conv:
-                sol = self._fast_verify(A, B, r, res, "newton", k)
-                if sol.ok:
-                    self.fast_ok += 1
-                    return self._done(sol)
+            if sol is not None and sol.ok:
+                self.fast_ok += 1
+                return self._done(sol)
         Ps = self._schur()
         if Ps is not None:
             np.copyto(Pv, Ps)
-            conv, res, k = self._newton(qn)
+            refined, k = self._refine(qn, A, B, r, warm=False)
             self.newton_steps += k
-            if conv:
-                sol = self._fast_verify(A, B, r, res, "schur" if k == 0 else "schur+newton", k)
+            if refined is not None:
+                sol = refined
                 if sol.ok:
                     self.fast_ok += 1
                     return self._done(sol)

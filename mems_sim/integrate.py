@@ -35,8 +35,9 @@ def integrate_period(model, t, x, u, dt, substeps, d=None, stop=None):
     """One control period of ẋ = model.rhs(t, x, u) (+ d, a constant force) with RK4.
 
     Same contract and result as `rk4_integrate` (bit for bit): returns (t, x, reason). Uses
-    the model's scalar fast path `model.rk4_period` when it has one (Python floats, no numpy
-    temporaries: ~20× faster for a 4-state model) and `stop` is None or the model's own
+    the model's scalar fast path `model.rk4_period` when it has one (its kernel in
+    `mems_sim.models.rk4_kernels`: no numpy temporaries, ~15× faster for a 4-state model as
+    plain Python floats, ~100× numba-compiled) and `stop` is None or the model's own
     `in_contact`; any sub-step event (non-finite state, contact) redoes the period on the
     generic path, which reports it. `FAST_PATH = False` (module attribute) forces the generic
     path, for comparisons.
@@ -89,7 +90,6 @@ class NoiseModel:
 
     def draw(self):
         """(disturbance ∈ R^n, noise ∈ R^m, dropped: bool) for one period."""
-        w = self.rng.standard_normal(self.n)
-        v = self.rng.standard_normal(self.m)
+        z = self.rng.standard_normal(self.n + self.m)   # = the n then the m normals drawn apart
         drop = self.rng.random() < self.dropout
-        return self.sigma_w * w, self.sigma_v * v, bool(drop)
+        return self.sigma_w * z[:self.n], self.sigma_v * z[self.n:], bool(drop)

@@ -6,7 +6,6 @@ All randomness is seeded.
 """
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -419,8 +418,9 @@ def test_vdp_duffing_cos_input_to_zero_reports_infeasible():
     assert trusting.fallbacks <= solver.fallbacks
 
 
-def test_pertick_speed_vs_scipy():
-    """Loose in-test speed check (the bench script reports the real figure)."""
+def test_pertick_slow_drift_stays_on_the_fast_path():
+    """A slowly drifting VdP sequence is solved on the fast path every tick and agrees with
+    scipy (speed is the benchmark's business: scripts/bench_riccati.py, mems bench)."""
     rng = np.random.default_rng(9)
     B, Q, r, rho = np.array([[0.0], [0.0], [0.0], [1.0]]), np.eye(4), 0.01, 6.0
     x0 = np.array([1.0, 0.5, 0.3, -0.2])
@@ -428,15 +428,8 @@ def test_pertick_speed_vs_scipy():
     As = [vdp_jacobian(x0 + k * d) for k in range(300)]
     Baug, R = np.hstack([B, np.eye(4)]), np.diag([r / 2] + [-rho ** 2] * 4)
     solver = PerTickRiccatiSolver()
-    t_fast, t_sp = [], []
     for A in As:
-        t0 = time.perf_counter()
         sol = solver.solve(A, B, Q, r, rho)
-        t1 = time.perf_counter()
-        sla.solve_continuous_are(A, Baug, Q, R)
-        t2 = time.perf_counter()
         assert sol.ok
-        t_fast.append(t1 - t0)
-        t_sp.append(t2 - t1)
-    assert np.median(t_sp) / np.median(t_fast) >= 3.0
-    assert solver.fast_ok == len(As)
+        assert rel(sol.P, sla.solve_continuous_are(A, Baug, Q, R)) <= 1e-8
+    assert solver.fast_ok == len(As) and solver.fallbacks == 0

@@ -26,6 +26,10 @@ Missing sample (y is None): the measurement carries no information (the R → �
 so the worst-case recursion is not interrupted by a dropout; θ = 0 gives P = P⁻. When that
 inverse does not exist the step is done with θ = 0 (P = P⁻) and counted as a θ fallback.
 
+With `mems_sim.jit.ENABLED` (numba) the covariance time update and the usual measurement
+update run as compiled kernels (`hinf_kf_kernels`, same formulas); the rest, and every
+repair or fallback, stays on this numpy/LAPACK path, which is also the reference.
+
 No rclpy here: plain numpy/scipy, driven by the estimator node or by scripts and tests.
 """
 
@@ -33,6 +37,8 @@ import numpy as np
 import scipy.linalg
 from scipy.linalg.lapack import dpotrf, dtrtri
 
+from mems_control.estimators.hinf_kf_kernels import covariance_time_update, measurement_update
+from mems_sim import jit
 from mems_sim.models.params import check_finite as check_scalar  # the one number check
 from mems_sim.integrate import integrate_period
 
@@ -346,13 +352,19 @@ class HInfinityKalmanFilter(_FilterBase):
         return np.linalg.cholesky((V * w) @ V.T)
 
     def _time_update(self, t, u):
-        """(6.125) from the stored posterior over [t − Ts, t] with u held."""
+        """(6.125) from the stored posterior over [t − Ts, t] with u held (the covariance by
+        `hinf_kf_kernels.covariance_time_update` when compiled kernels are enabled)."""
         x, P = self._x, self._P
         x_new, ok = propagate(self.model, t - self.Ts, x, u, self.Ts, self.substeps)
-        Phi = self._phi(x)
-        P_new = Phi @ P @ Phi.T + self._Q
-        P_new = 0.5 * (P_new + P_new.T)
-        if not ok or not np.isfinite(P_new).all():
+        if jit.ENABLED and self.transition == 'rk4':
+            P_new, finite = covariance_time_update(self.model.jacobian(x), P, self._Q,
+                                                   self.Ts, self.substeps)
+        else:
+            Phi = self._phi(x)
+            P_new = Phi @ P @ Phi.T + self._Q
+            P_new = 0.5 * (P_new + P_new.T)
+            finite = np.isfinite(P_new).all()
+        if not ok or not finite:
             self.nonfinite_events += 1
             if not np.isfinite(x_new).all():
                 x_new = x.copy()
@@ -363,6 +375,13 @@ class HInfinityKalmanFilter(_FilterBase):
     def _measurement_update(self, x_prior, P_prior, y):
         """(6.124) via N = Lᵀ M L; θ = 0 when the condition fails. Returns (x, P)."""
         theta = self._theta
+        if jit.ENABLED and y is not None:
+            x, P, innov, ok = measurement_update(x_prior, P_prior, y, self.C_index, self._W,
+                                                 theta, self._Rinv)
+            if ok:
+                self.last_theta_ok = True
+                self.last_innovation = innov
+                return x, P
         if y is None and theta == 0.0:
             self.last_theta_ok = True
             return x_prior.copy(), P_prior.copy()

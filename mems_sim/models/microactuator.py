@@ -18,7 +18,9 @@ import math
 
 import numpy as np
 
+from mems_sim.jit import pick
 from mems_sim.models.params import check_finite, params_from_dict
+from mems_sim.models.rk4_kernels import microactuator_rk4
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,55 +138,25 @@ class Microactuator:
         return dx
 
     def rk4_period(self, t, s, u, dt, substeps, d=None, contact=False):
-        """`substeps` RK4 steps of the corrected (6.7) (+ d) over dt on Python floats.
+        """`substeps` RK4 steps of the corrected (6.7) (+ d) over dt on floats.
 
-        Fast path of `mems_sim.integrate.integrate_period`, bit-identical to
-        `rk4_integrate(self.rhs (+ d), ...)`. Returns the state as a list, or None when a
-        sub-step is not finite or (with `contact`) reaches x >= 1: the caller then redoes the
-        period on the generic path, which reports the event and its time.
+        Fast path of `mems_sim.integrate.integrate_period` (kernel
+        `rk4_kernels.microactuator_rk4`), bit-identical to `rk4_integrate(self.rhs (+ d),
+        ...)`. Returns the state as a list, or None when a sub-step is not finite or (with
+        `contact`) reaches x >= 1: the caller then redoes the period on the generic path,
+        which reports the event and its time.
         """
         p = self.params
-        m2z, r_e = -2.0 * p.zeta, p.r_e
-        bu = 2.0 * u / (3.0 * r_e)
         x, v, q = s.tolist() if hasattr(s, 'tolist') else s
         if d is None:
-            d1 = d2 = d3 = None
+            has_d, d1, d2, d3 = False, 0.0, 0.0, 0.0
         else:
+            has_d = True
             d1, d2, d3 = d.tolist() if hasattr(d, 'tolist') else d
-        h = dt / substeps
-        hh = 0.5 * h
-        h6 = h / 6.0
-        for _ in range(substeps):
-            a1 = v
-            a2 = m2z * v - x + q * q / 3.0
-            a3 = -q * (1.0 - x) / r_e + bu
-            if d1 is not None:
-                a1 += d1; a2 += d2; a3 += d3                # noqa: E702
-            y1, y2, y3 = x + hh * a1, v + hh * a2, q + hh * a3
-            b1 = y2
-            b2 = m2z * y2 - y1 + y3 * y3 / 3.0
-            b3 = -y3 * (1.0 - y1) / r_e + bu
-            if d1 is not None:
-                b1 += d1; b2 += d2; b3 += d3                # noqa: E702
-            y1, y2, y3 = x + hh * b1, v + hh * b2, q + hh * b3
-            c1 = y2
-            c2 = m2z * y2 - y1 + y3 * y3 / 3.0
-            c3 = -y3 * (1.0 - y1) / r_e + bu
-            if d1 is not None:
-                c1 += d1; c2 += d2; c3 += d3                # noqa: E702
-            y1, y2, y3 = x + h * c1, v + h * c2, q + h * c3
-            e1 = y2
-            e2 = m2z * y2 - y1 + y3 * y3 / 3.0
-            e3 = -y3 * (1.0 - y1) / r_e + bu
-            if d1 is not None:
-                e1 += d1; e2 += d2; e3 += d3                # noqa: E702
-            x = x + h6 * (a1 + 2.0 * b1 + 2.0 * c1 + e1)
-            v = v + h6 * (a2 + 2.0 * b2 + 2.0 * c2 + e2)
-            q = q + h6 * (a3 + 2.0 * b3 + 2.0 * c3 + e3)
-            sm = x + v + q
-            if sm - sm != 0.0 or (contact and x >= 1.0):
-                return None
-        return [x, v, q]
+        x, v, q, ok = pick(microactuator_rk4)(
+            x, v, q, float(dt), int(substeps), has_d, d1, d2, d3, -2.0 * p.zeta, p.r_e,
+            2.0 * float(u) / (3.0 * p.r_e), bool(contact))
+        return [x, v, q] if ok else None
 
     def jacobian(self, s):
         """∂f/∂s of the corrected (6.7)."""

@@ -1,0 +1,68 @@
+"""Optional numba compilation of the numeric kernels (issue #7), with the plain path kept.
+
+`kernel(*signatures)` compiles a function ahead of its first call with
+``numba.njit(signatures, cache=True)`` when numba imports and the environment variable
+``MEMS_NUMBA`` is not ``0``; otherwise the function is returned as it is. Either way the
+plain Python function is ``kernel.py_func``. The machine code is cached beside the module
+(``__pycache__``, or ``NUMBA_CACHE_DIR``, or the user's cache when the install is
+read-only), so a process start loads it instead of compiling.
+
+`ENABLED` says whether the callers use the compiled kernels now; benchmarks and tests set it
+to False for the reference path (`reference_path()`). The callers read it at each call.
+"""
+import contextlib
+import os
+
+
+def _import_numba():
+    if os.environ.get('MEMS_NUMBA', '1').strip() == '0':
+        return None
+    try:
+        import numba
+    except Exception:          # not installed, or broken against this numpy: plain path
+        return None
+    return numba
+
+
+_numba = _import_numba()
+#: numba imported and not switched off by MEMS_NUMBA=0
+AVAILABLE = _numba is not None
+#: the callers use the compiled kernels (module attribute, read at every call)
+ENABLED = AVAILABLE
+
+
+def kernel(*signatures):
+    """Decorator: compile with numba for `signatures` (cached), or keep the function.
+
+    Without signatures the function is compiled where a compiled kernel first calls it (a
+    helper, cached with its caller)."""
+    def wrap(fn):
+        if _numba is None:
+            fn.py_func = fn
+            return fn
+        if signatures:
+            return _numba.njit(list(signatures), cache=True)(fn)
+        return _numba.njit(cache=True)(fn)
+    return wrap
+
+
+def version():
+    """numba's version string (AVAILABLE only)."""
+    return _numba.__version__
+
+
+def pick(compiled):
+    """The compiled kernel when `ENABLED`, else its plain Python function."""
+    return compiled if ENABLED else compiled.py_func
+
+
+@contextlib.contextmanager
+def reference_path(use_reference=True):
+    """Run the block on the plain (reference) path: ``with reference_path(): ...``."""
+    global ENABLED
+    keep = ENABLED
+    ENABLED = AVAILABLE and not use_reference
+    try:
+        yield
+    finally:
+        ENABLED = keep
