@@ -40,13 +40,18 @@ class Param:
         if self.choices:
             text += f' One of: {", ".join(self.choices)}.'
         d = ParameterDescriptor(description=text, read_only=self.read_only, dynamic_typing=True)
-        if self.kind in ('float', 'int') and self.lo is not None and self.hi is not None:
+        if self.kind in ('float', 'int') and (self.lo is not None or self.hi is not None):
+            # a one-sided bound is open on the other side; an open lower bound (lo < value)
+            # shows as lo here and is refused by `coerce`
             if self.kind == 'int':
-                d.integer_range = [IntegerRange(from_value=int(self.lo), to_value=int(self.hi),
-                                                step=0)]
+                big = 2 ** 63 - 1
+                d.integer_range = [IntegerRange(
+                    from_value=-big if self.lo is None else int(self.lo),
+                    to_value=big if self.hi is None else int(self.hi), step=0)]
             else:
-                d.floating_point_range = [FloatingPointRange(from_value=float(self.lo),
-                                                             to_value=float(self.hi), step=0.0)]
+                d.floating_point_range = [FloatingPointRange(
+                    from_value=-math.inf if self.lo is None else float(self.lo),
+                    to_value=math.inf if self.hi is None else float(self.hi), step=0.0)]
         return d
 
     def coerce(self, value):
@@ -109,7 +114,7 @@ class ParameterSet:
         self.node = node
         self.specs = {p.name: p for p in specs}
         self.apply = apply
-        self.refused = 0
+        self._attempts = self._accepted = 0
         overrides = getattr(node, '_parameter_overrides', {}) or {}
         unknown = sorted(k for k in overrides if k not in self.specs and k != 'use_sim_time')
         if unknown:
@@ -128,6 +133,22 @@ class ParameterSet:
             raise ConfigError(f'invalid parameter for node {node.get_name()!r}: {exc}') from None
         self.values = values
         node.add_on_set_parameters_callback(self._on_set)
+        # every set attempt passes the pre-set callback, only an applied one the post-set one:
+        # refusals by rclpy itself (read-only, undeclared, descriptor range) count as well
+        node.add_pre_set_parameters_callback(self._count_attempt)
+        node.add_post_set_parameters_callback(self._count_applied)
+
+    @property
+    def refused(self):
+        """Parameter changes refused so far, whatever refused them."""
+        return self._attempts - self._accepted
+
+    def _count_attempt(self, params):
+        self._attempts += 1
+        return params
+
+    def _count_applied(self, params):
+        self._accepted += 1
 
     def _on_set(self, params):
         candidate = dict(self.values)
@@ -141,7 +162,6 @@ class ParameterSet:
                 candidate[prm.name] = spec.coerce(prm.value)
             self.apply(candidate)
         except ValueError as exc:
-            self.refused += 1
             self.node.get_logger().warning(f'parameter change refused: {exc}')
             return SetParametersResult(successful=False, reason=str(exc))
         self.values = candidate
