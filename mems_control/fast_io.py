@@ -15,6 +15,8 @@ subscriber (the recorder, `ros2 topic echo`, the tests) sees ordinary JointState
   or a message object, with the same rejections as `ros_io.read_joint_state`; bytes laid out
   as the encoder writes them are read at fixed offsets (~3 µs).
 * `writer(names, field)` / `reader(names, field)` / `raw()`: what the nodes use.
+* `read_clock(msg)` → the stamp of a rosgraph_msgs/Clock (raw bytes or message) in ns,
+  rejecting a malformed stamp (the estimator and controller follow the plant's /clock).
 
 `ENABLED` is decided once per process by `self_test()`: the encoder's bytes must deserialize
 with rclpy to the same message, and rclpy's bytes must decode to the same fields; otherwise
@@ -126,7 +128,11 @@ def decode(data):
 def _decode_rclpy(data):
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
-    msg = deserialize_message(data, JointState)
+    try:
+        msg = deserialize_message(data, JointState)
+    except RuntimeError:          # rclpy's RMWError: truncated, garbage, wrong encapsulation
+        raise InputRejected('malformed', f'{len(data)} bytes that are not a serialized '
+                            'JointState') from None
     return _fields(msg)
 
 
@@ -145,6 +151,8 @@ class JointStateView:
         if isinstance(msg, (bytes, bytearray, memoryview)):
             try:
                 f = decode(bytes(msg))
+            except InputRejected:
+                raise
             except (struct.error, UnicodeDecodeError, ValueError):
                 f = _decode_rclpy(bytes(msg))
         else:
@@ -159,7 +167,8 @@ class JointStateView:
 
 class JointStateReader:
     """A subscription's reader: `read(msg)` → (stamp_ns, values as a float array), validated
-    as `ros_io.read_joint_state` does (InputRejected with the reason). `msg` is raw CDR bytes
+    as `ros_io.read_joint_state` does (InputRejected with the reason; 'malformed' for bytes
+    that are no serialized JointState). `msg` is raw CDR bytes
     or a message object. Bytes laid out as `JointStateEncoder(names, field)` writes them (the
     other loop nodes) are read at fixed offsets; anything else is decoded in full."""
 
@@ -191,6 +200,30 @@ class JointStateReader:
         return stamp_to_ns(msg.header.stamp), read_joint_state(msg, self.names, self.field)
 
 
+def read_clock(msg):
+    """Stamp in ns of a rosgraph_msgs/Clock, raw CDR bytes (12: encapsulation, int32 sec,
+    uint32 nanosec) or a message object; InputRejected('malformed') for a stamp before 0 or
+    nanosec ≥ 1e9, or bytes that are no Clock."""
+    if isinstance(msg, (bytes, bytearray, memoryview)):
+        data = bytes(msg)
+        if len(data) >= 12 and data[:2] == b'\x00\x01':
+            sec, nsec = _STAMP.unpack_from(data, 4)
+        else:
+            from rclpy.serialization import deserialize_message
+            from rosgraph_msgs.msg import Clock
+            try:
+                st = deserialize_message(data, Clock).clock
+            except RuntimeError:         # rclpy's RMWError: truncated or garbage bytes
+                raise InputRejected('malformed', f'{len(data)} bytes that are not a '
+                                    'serialized Clock') from None
+            sec, nsec = st.sec, st.nanosec
+    else:
+        sec, nsec = msg.clock.sec, msg.clock.nanosec
+    if sec < 0 or not 0 <= nsec < NS_PER_S:
+        raise InputRejected('malformed', f'clock stamp sec={sec} nanosec={nsec}')
+    return int(sec) * NS_PER_S + int(nsec)
+
+
 def self_test():
     """True if this process's rclpy serializes JointState as this module does."""
     try:
@@ -216,6 +249,11 @@ def self_test():
                 return False
             if decode(ours) != _fields(ref):
                 return False
+        from builtin_interfaces.msg import Time
+        from rosgraph_msgs.msg import Clock
+        clock = Clock(clock=Time(sec=1234, nanosec=567_891_011))
+        if read_clock(serialize_message(clock)) != stamp:
+            return False
         return True
     except Exception:  # any surprise: message objects, as before
         return False

@@ -3,9 +3,16 @@
 Publishes `measurement` (the measured subset), `true_state` (ground truth, for evaluation),
 `/clock` (simulated time) and `/diagnostics`; subscribes `voltage_command`.
 
+Sample k: the measurement (unless dropped), true_state, then /clock, all stamped t_k.
+
 Modes: `lockstep` publishes sample k, waits for the command whose stamp equals sample k's,
 then steps (after `lockstep_timeout` wall seconds it holds the last command, counts a miss and
-steps anyway); `realtime` steps on a wall timer at `rate` Hz with the latest command.
+steps anyway). It waits for every sample, dropped or not: the estimator answers a dropped
+one with a prediction (its /clock is the cue), as `closed_loop.run_loop` steps the estimator
+with y = None. `realtime` steps on a wall timer at `rate` Hz with the latest command.
+
+Either way the last valid command is held while none comes; more than `hold_warn_periods`
+samples without one is reported (`holding`, level WARN, /diagnostics at once on the change).
 """
 import json
 import os
@@ -18,7 +25,7 @@ from sensor_msgs.msg import JointState
 
 from mems_control import fast_io
 from mems_control.latency import LatencyStats
-from mems_control.nodes.base import (ERROR, OK, LoopNode, loop_io_specs, model_from_values,
+from mems_control.nodes.base import (ERROR, OK, WARN, LoopNode, loop_io_specs, model_from_values,
                                       model_param_specs)
 from mems_control.nodes.runtime import main_for
 from mems_control.params import Param
@@ -55,6 +62,8 @@ def plant_params(model_name):
         Param('duration', 0.0, 'Simulated time to run (0: unlimited).', lo=0.0),
         Param('lockstep_timeout', 1.0, 'Lockstep: wall seconds to wait for a command.',
               lo=0.0, lo_open=True, hi=3600.0),
+        Param('hold_warn_periods', 3, 'Report `holding` (WARN) after more than this many '
+              'samples without a command.', 'int', lo=0, hi=1_000_000),
         Param('autostart', True, 'Start once the loop topics are connected.', 'bool',
               read_only=True),
         Param('start_delay', 0.2, 'Wall seconds to wait after the topics connect.', lo=0.0,
@@ -89,6 +98,8 @@ class PlantNode(LoopNode):
         self.waiting_ns = None        # lockstep: stamp whose answer we wait for
         self.answered_ns = -1         # newest sample stamp a command answered
         self.misses = 0
+        self.command_k = 0            # sample index when the last command was accepted
+        self.holding = False
         self.started = False
         self.finish_reason = None
         self._start_at = None
@@ -160,38 +171,26 @@ class PlantNode(LoopNode):
                                                  self._on_tick)
 
     def _publish_sample(self):
-        """Publish true_state, /clock and (unless dropped) the measurement at t_k.
-
-        Lockstep: nothing will answer a lost sample, so the plant steps right away with the
-        held command; a loop, not a recursion through `_advance`, so that a long run of lost
-        samples (dropout up to 0.99) cannot exhaust the interpreter stack.
-        """
-        while True:
-            sim = self.sim
-            t_ns = sim.t_ns
-            stamp = ns_to_stamp(t_ns)
-            y = sim.measure()
-            now = time.monotonic_ns()
-            if self.wall_start_ns is None:
-                self.wall_start_ns = now
-            self.wall_last_ns = now
-            if y is not None:         # the measurement first: it starts the loop's latency
-                self.pub_meas.publish(self._write_meas(t_ns, y))
-                sent = self._sent_wall
-                sent[t_ns] = now
-                if len(sent) > 64:
-                    del sent[next(iter(sent))]
-            self.pub_true.publish(self._write_true(t_ns, sim.x))
-            self.pub_clock.publish(Clock(clock=stamp))
-            if not self.lockstep:
-                return
-            if y is not None:
-                self.waiting_ns = t_ns
-                self._wait_timer.reset()
-                return
-            self.waiting_ns = None
-            if not self._step():
-                return
+        """Publish (unless dropped) the measurement, true_state and /clock at t_k; lockstep:
+        wait for the command that answers t_k, dropped or not."""
+        sim = self.sim
+        t_ns = sim.t_ns
+        y = sim.measure()
+        now = time.monotonic_ns()
+        if self.wall_start_ns is None:
+            self.wall_start_ns = now
+        self.wall_last_ns = now
+        if y is not None:             # the measurement first: it starts the loop's latency
+            self.pub_meas.publish(self._write_meas(t_ns, y))
+            sent = self._sent_wall
+            sent[t_ns] = now
+            if len(sent) > 64:
+                del sent[next(iter(sent))]
+        self.pub_true.publish(self._write_true(t_ns, sim.x))
+        self.pub_clock.publish(Clock(clock=ns_to_stamp(t_ns)))
+        if self.lockstep:
+            self.waiting_ns = t_ns
+            self._wait_timer.reset()
 
     def _advance(self):
         """Step the simulator with the held command, then publish the next sample."""
@@ -208,7 +207,19 @@ class PlantNode(LoopNode):
         if duration > 0 and self.sim.t >= duration - 1e-12:
             self._finish('duration')
             return False
+        self._set_holding(self.sim.k - self.command_k > self.params.values['hold_warn_periods'])
         return True
+
+    def _set_holding(self, holding):
+        if holding == self.holding:
+            return
+        self.holding = holding
+        if holding:
+            self.get_logger().warning(f'holding u={self.u:g}: no command for '
+                                      f'{self.sim.k - self.command_k} samples')
+        else:
+            self.get_logger().info('commands resumed')
+        self.publish_diagnostics()
 
     def _finish(self, reason):
         self.finish_reason = reason
@@ -240,6 +251,8 @@ class PlantNode(LoopNode):
         self.u = float(u[0])
         self.last_stamp_ns = stamp
         self.answered_ns = stamp
+        self.command_k = self.sim.k
+        self._set_holding(False)
         if self.finished or not self.started:
             return
         if self.lockstep and self.waiting_ns == stamp:
@@ -273,9 +286,13 @@ class PlantNode(LoopNode):
         message = 'running' if self.started and not self.finished else (
             self.finish_reason or 'waiting for the loop to connect')
         level = ERROR if self.finish_reason in ('contact', 'non_finite') else OK
+        if self.holding and level == OK:
+            level = WARN
+            message = (f'holding: no command for {sim.k - self.command_k} samples, '
+                       f'u={self.u:g} held')
         lat = self.latency
         return level, message, {'t': sim.t, 'samples': sim.k, 'u': self.u,
-                                'command_misses': self.misses,
+                                'command_misses': self.misses, 'holding': self.holding,
                                 'contact': self.finish_reason == 'contact',
                                 'latency_p50_us': lat.percentile_us(50),
                                 'latency_p99_us': lat.percentile_us(99),

@@ -6,14 +6,13 @@ estimation error of x2, x4 ≤ 0.02; carrier mode x1 ≤ 0.1, no NaN, infeasible
 """
 import math
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
 
 import ros_env  # noqa: F401  (isolation before rclpy starts)
+from proc_helpers import NodeProcesses, ros_args
 from mems_control.cli.run import LoopSession, prepare_params, run_closed_loop
 from mems_control.closed_loop import run_loop
 from mems_control.config_files import config_dir
@@ -42,7 +41,7 @@ def core_loop(scenario='vdp_duffing', overrides=(), duration=None):
     p, e, c = (params[n]['ros__parameters'] for n in ('plant', 'estimator', 'controller'))
     model = make_model('vdp_duffing', {k: p[k] for k in MODEL_KEYS}, input_mode=p['input_mode'])
     sim = PlantSimulator(model, p['initial_state'], p['dt'], p['substeps'], p['measured'],
-                         p['sigma_w'], p['sigma_v'], 0.0, p['seed'])
+                         p['sigma_w'], p['sigma_v'], p.get('dropout', 0.0), p['seed'])
     est = make_estimator(e['method'], model, tuple(e['measured']), e['dt'],
                          Q=np.diag(e['Q']), R=np.diag(e['R']), W=np.diag(e['W']),
                          theta=e['theta'], P0=np.diag(e['P0']), x0=e['initial_estimate'],
@@ -122,6 +121,24 @@ def test_ros_lockstep_run_meets_acceptance_and_equals_the_core_loop(tmp_path):
     np.testing.assert_allclose(data['u'], out['u'], rtol=0, atol=1e-12)
 
 
+def test_ros_lockstep_run_with_dropouts_equals_the_core_loop(tmp_path):
+    """Dropout 0.2 (seed 1): in lockstep the plant waits for every sample, the estimator
+    answers a lost one with its prediction (y = None) and the controller commands it, as
+    `run_loop` does: the same trajectory to 1e-12, no lockstep miss, no rejected input."""
+    overrides = ['plant.dropout=0.2']
+    params = prepare_params('vdp_duffing', duration=10.0, overrides=overrides)
+    metrics, data = run_closed_loop(params, str(tmp_path), quiet=True, timeout=600,
+                                    record=False)
+    core, out, _ = core_loop(overrides=overrides, duration=10.0)
+    assert metrics['ticks'] == out['t'].size == 1000
+    assert metrics['command_misses'] == 0 and metrics['rejected_inputs'] == 0
+    np.testing.assert_allclose(data['x'], out['x'], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(data['x_hat'], out['x_hat'], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(data['u'], out['u'], rtol=0, atol=1e-12)
+    skipped = metrics['estimator_diagnostics']['updates_skipped']
+    assert 150 <= skipped <= 250, f'dropout 0.2 of 1000 samples lost {skipped}'
+
+
 def _set_parameters(session, client_node, node, params, wall=10.0):
     from rcl_interfaces.srv import SetParameters
     cli = client_node.create_client(SetParameters, f'/{node}/set_parameters')
@@ -175,11 +192,6 @@ def test_three_processes_complete_a_short_scenario(tmp_path):
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
     params_file = f'{config_dir()}/vdp_duffing.yaml'
-    env = ros_env.subprocess_env()
-    procs = {}
-    mods = {'estimator': 'mems_control.nodes.estimator_node',
-            'controller': 'mems_control.nodes.controller_node',
-            'plant': 'mems_sim.plant_node'}
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx)
     node = Node('listener', context=ctx)
@@ -189,37 +201,30 @@ def test_three_processes_complete_a_short_scenario(tmp_path):
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     try:
-        for name, mod in mods.items():
-            # start_delay: time for this listener to discover the nodes before sample 0. The
-            # 300 lockstep steps take well under a second now; when Fast DDS misses the first
-            # burst of participant announcements the next comes ~3 s later: wait past it.
-            extra = (['-p', 'duration:=3.0', '-p', 'start_delay:=4.0'] if name == 'plant'
-                     else [])
-            procs[name] = subprocess.Popen(
-                [sys.executable, '-m', mod, '--ros-args', '--params-file', params_file,
-                 *extra], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        t0 = time.monotonic()
-        while procs['plant'].poll() is None and time.monotonic() - t0 < 90:
-            ex.spin_once(timeout_sec=0.05)
-        assert procs['plant'].poll() == 0, procs['plant'].communicate(timeout=5)
-        for _ in range(10):
-            ex.spin_once(timeout_sec=0.02)
-        for name in ('estimator', 'controller'):
-            procs[name].send_signal(signal.SIGINT)
-        for name in ('estimator', 'controller'):
-            out, err = procs[name].communicate(timeout=20)
-            assert procs[name].returncode == 0, err
-            assert 'Traceback' not in err, err
-        _, perr = procs['plant'].communicate(timeout=5)
-        assert 'simulation finished at t=3.0000' in perr
+        with NodeProcesses() as procs:
+            for name in ('estimator', 'controller', 'plant'):
+                # start_delay: time for this listener to discover the nodes before sample 0.
+                # The 300 lockstep steps take well under a second now; when Fast DDS misses
+                # the first burst of participant announcements the next comes ~3 s later:
+                # wait past it.
+                extra = {'duration': 3.0, 'start_delay': 4.0} if name == 'plant' else {}
+                procs.start(name, *ros_args(params_file, extra))
+            t0 = time.monotonic()
+            while procs['plant'].running and time.monotonic() - t0 < 90:
+                ex.spin_once(timeout_sec=0.05)
+            assert procs['plant'].poll() == 0, procs['plant'].describe()
+            for _ in range(10):
+                ex.spin_once(timeout_sec=0.02)
+            for name in ('estimator', 'controller'):
+                procs[name].send_signal(signal.SIGINT)
+            for name in ('estimator', 'controller'):
+                procs[name].wait(timeout=20)
+                procs[name].assert_clean_exit()
+            assert 'simulation finished at t=3.0000' in procs['plant'].stderr()
         # The listener may miss the first commands while it discovers the others.
         assert len(got) >= 200
         u = np.array([m.effort[0] for m in got])
         assert np.all(np.isfinite(u))
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.kill()
-                p.communicate()
         node.destroy_node()
         rclpy.shutdown(context=ctx)

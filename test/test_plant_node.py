@@ -15,8 +15,6 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 import contextlib  # noqa: E402
 import math  # noqa: E402
 import signal  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -37,8 +35,8 @@ from mems_sim.integrate import NoiseModel  # noqa: E402
 from mems_sim.models import make_model  # noqa: E402
 from mems_sim.plant_node import PlantNode  # noqa: E402
 from mems_sim.simulator import PlantSimulator  # noqa: E402
+from proc_helpers import NodeProcess, ros_args, run_node  # noqa: E402
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NS = 1_000_000_000
 QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -57,11 +55,15 @@ def to_stamp(ns):
 
 class FakeController(Node):
     """Answers each measurement with `policy(self, stamp_ns, y)` (None: no answer) on
-    `voltage_command`, stamped with the measurement's stamp; records what the plant sends."""
+    `voltage_command`, stamped with the measurement's stamp; with `hold_dropped`, answers a
+    /clock tick that came without a measurement (a dropped sample, which the lockstep plant
+    waits for too) with the last command sent. Records what the plant sends."""
 
-    def __init__(self, context, policy, name='fake_controller'):
+    def __init__(self, context, policy, name='fake_controller', hold_dropped=False):
         super().__init__(name, context=context)
         self.policy = policy
+        self.hold_dropped = hold_dropped
+        self.held = 0.0
         self.pub = self.create_publisher(JointState, 'voltage_command', QOS)
         self.meas = []           # (stamp_ns, names, positions, wall time)
         self.true = {}           # stamp_ns -> (names, positions)
@@ -71,8 +73,14 @@ class FakeController(Node):
         self.create_subscription(JointState, 'measurement', self._on_meas, QOS)
         self.create_subscription(JointState, 'true_state', self._on_true, QOS)
         self.create_subscription(DiagnosticArray, '/diagnostics', self.diag.append, 100)
-        self.create_subscription(Clock, '/clock', lambda m: self.clock.append(to_ns(m.clock)),
-                                 QOS)
+        self.create_subscription(Clock, '/clock', self._on_clock, QOS)
+
+    def _on_clock(self, msg):
+        stamp = to_ns(msg.clock)
+        self.clock.append(stamp)
+        # measurement k is published before /clock k, and in one process it is delivered first
+        if self.hold_dropped and not (self.meas and self.meas[-1][0] == stamp):
+            self.send(stamp, [self.held])
 
     def _on_meas(self, msg):
         stamp = to_ns(msg.header.stamp)
@@ -81,7 +89,7 @@ class FakeController(Node):
         u = self.policy(self, stamp, y)
         if u is not None:
             self.send(stamp, [u])
-            self.sent[stamp] = float(u)
+            self.sent[stamp] = self.held = float(u)
 
     def _on_true(self, msg):
         self.true[to_ns(msg.header.stamp)] = (list(msg.name), list(msg.position))
@@ -249,7 +257,7 @@ NOISY = dict(sigma_w=0.05, sigma_v=0.02, dropout=0.1, duration=1.0)
 def lockstep_run(seed):
     with ros_loop() as lp:
         plant = lp.plant(seed=seed, **NOISY)
-        ctrl = lp.controller(feedback)
+        ctrl = lp.controller(feedback, hold_dropped=True)
         assert lp.spin_until(lambda: plant.finished), 'lockstep run did not finish'
         lp.spin_for(0.05)
         twin_xs, twin_final = offline_twin(plant, ctrl.sent)
@@ -283,16 +291,16 @@ def test_lockstep_determinism():
 
 
 def test_lockstep_long_dropout_run(loop):
-    """dropout 0.99, seed 1: 605 consecutive lost samples (checked offline) are stepped over
-    without an answer and without exhausting the stack (regression: lockstep recursed
-    _publish_sample → _advance once per lost sample → RecursionError)."""
+    """dropout 0.99, seed 1: 605 consecutive lost samples (checked offline), each waited for
+    and answered on its /clock, are stepped over without a miss and without exhausting the
+    stack (regression: lockstep once recursed _publish_sample → _advance per lost sample)."""
     noise, run, longest = NoiseModel(4, 2, dropout=0.99, seed=1), 0, 0
     for _ in range(4500):
         run = run + 1 if noise.draw()[2] else 0
         longest = max(longest, run)
     assert longest >= 550, f'seed 1 no longer has a long dropout run ({longest})'
     plant = loop.plant(dropout=0.99, seed=1, substeps=1, duration=45.0)
-    ctrl = loop.controller(lambda c, s, y: 0.1)
+    ctrl = loop.controller(lambda c, s, y: 0.1, hold_dropped=True)
     assert loop.spin_until(lambda: plant.finished, 60.0)
     assert plant.finish_reason == 'duration' and plant.sim.k == 4500 and plant.misses == 0
     assert 10 <= len(ctrl.meas) <= 120, len(ctrl.meas)
@@ -314,6 +322,39 @@ def test_lockstep_timeout_holds_last_command(loop):
     assert plant.params.values['lockstep_timeout'] == 0.03
     _, final = offline_twin(plant, {0: 0.7})
     assert np.array_equal(final, plant.sim.x)
+
+
+def test_lockstep_waits_for_dropped_samples_too(loop):
+    """dropout 0.3, seed 2: a controller that answers measurements only leaves each dropped
+    sample unanswered: the plant waits lockstep_timeout for it (one miss per dropped sample,
+    counted offline) instead of stepping past it."""
+    noise = NoiseModel(4, 2, dropout=0.3, seed=2)
+    dropped = sum(bool(noise.draw()[2]) for _ in range(20))
+    assert 3 <= dropped <= 12, dropped
+    plant = loop.plant(duration=0.2, dropout=0.3, seed=2, lockstep_timeout=0.02)
+    ctrl = loop.controller(lambda c, s, y: 0.1)
+    assert loop.spin_until(lambda: plant.finished, 30.0)
+    assert plant.sim.k == 20 and len(ctrl.meas) == 20 - dropped
+    assert plant.misses == dropped
+
+
+def test_holding_reported_when_commands_stop(loop):
+    """Commands for samples 0..4 only, then again from sample 12: after more than
+    hold_warn_periods (3) samples without one the plant reports `holding` (WARN, at once) and
+    holds u_4; the first command after that clears it."""
+    plant = loop.plant(duration=0.3, lockstep_timeout=0.02, hold_warn_periods=3)
+    ms = 10_000_000
+    ctrl = loop.controller(lambda c, s, y: 0.1 * (s // ms) if not 5 <= s // ms < 12 else None)
+    assert loop.spin_until(lambda: plant.finished, 30.0)
+    loop.spin_for(0.1)
+    statuses = [(st.level, st.message, {kv.key: kv.value for kv in st.values})
+                for arr in ctrl.diag for st in arr.status if st.name.endswith(': plant')]
+    held = [s for s in statuses if s[2]['holding'] == 'True']
+    assert held and held[0][0] == DiagnosticStatus.WARN and held[0][1].startswith('holding')
+    assert held[0][2]['u'] == '0.4'
+    after = statuses[statuses.index(held[-1]) + 1:]
+    assert after and all(s[2]['holding'] == 'False' for s in after)
+    assert not plant.holding and plant.misses == 7
 
 
 # --------------------------------------------------------------------------------------------
@@ -480,21 +521,10 @@ def test_microactuator_contact_ends_run(loop):
 # process entry
 # --------------------------------------------------------------------------------------------
 
-def proc_env():
-    env = dict(os.environ)
-    env['PYTHONPATH'] = REPO + os.pathsep + env.get('PYTHONPATH', '')
-    env['ROS_DOMAIN_ID'] = str(DOMAIN_ID)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    return env
-
-
 def run_plant(tmp_path, yaml_text, timeout=60):
     path = tmp_path / 'BAD.yaml'
     path.write_text(yaml_text)
-    p = subprocess.run([sys.executable, '-m', 'mems_sim.plant_node', '--ros-args',
-                        '--params-file', str(path)], env=proc_env(), cwd=str(tmp_path),
-                       capture_output=True, text=True, timeout=timeout)
-    return p, path
+    return run_node('plant', *ros_args(path), timeout=timeout, cwd=str(tmp_path)), path
 
 
 def assert_clean_error(p, *needles):
@@ -514,9 +544,7 @@ def test_malformed_yaml_clean_error(tmp_path, text):
 
 
 def test_missing_params_file_clean_error(tmp_path):
-    p = subprocess.run([sys.executable, '-m', 'mems_sim.plant_node', '--ros-args',
-                        '--params-file', str(tmp_path / 'nothere.yaml')], env=proc_env(),
-                       capture_output=True, text=True, timeout=60)
+    p = run_node('plant', *ros_args(tmp_path / 'nothere.yaml'))
     assert_clean_error(p, 'nothere.yaml')
 
 
@@ -540,22 +568,15 @@ def test_bad_parameter_file_clean_error(tmp_path, body, needles):
 def test_signal_ends_running_plant_cleanly(sig, mode):
     """A plant process looping with an in-process controller: SIGTERM/SIGINT → exit 0, no
     traceback."""
-    proc = subprocess.Popen([sys.executable, '-m', 'mems_sim.plant_node', '--ros-args',
-                             '-p', f'mode:={mode}', '-p', 'start_delay:=0.05',
-                             '-r', '__node:=plant_proc'],
-                            env=proc_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    proc = NodeProcess('plant', *ros_args(params={'mode': mode, 'start_delay': 0.05},
+                                          remaps={'__node': 'plant_proc'}))
     try:
         with ros_loop() as lp:
             ctrl = lp.controller(lambda c, s, y: 0.1, name='proc_controller')
-            assert lp.spin_until(lambda: len(ctrl.meas) >= 20 or proc.poll() is not None,
+            assert lp.spin_until(lambda: len(ctrl.meas) >= 20 or not proc.running,
                                  30.0), 'plant process did not start looping'
-            assert proc.poll() is None, proc.communicate()
-            proc.send_signal(sig)
-            out, err = proc.communicate(timeout=15)
+            assert proc.running, proc.describe()
+            proc.stop(sig, timeout=15)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    assert proc.returncode == 0, (proc.returncode, err)
-    assert 'Traceback' not in err, err
+        proc.close()
+    proc.assert_clean_exit()

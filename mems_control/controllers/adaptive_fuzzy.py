@@ -73,7 +73,9 @@ Deviations from the chapter, and why
    (q' = −q(1−x)/r_e + 2u/(3r_e)), so that sign change cannot occur.
 5. Projection: on the ball boundary only the outward radial component is removed (the
    chapter's P{·}), rather than freezing θ̇ entirely as the text of (6.66)–(6.67) says.
-6. Safety (not in the chapter): u is clipped to [0, u_max]; the command is cut to 0 and the
+6. Safety (not in the chapter): u is clipped to [0, u_max] and then slew-rate limited,
+   |u_k − u_{k−1}| ≤ `slew_rate`·Δt (`command_guard.SlewRateLimit`, 0 = off, the default;
+   the contact-guard cut bypasses it: a cut must be immediate); the command is cut to 0 and the
    adaptation frozen when the estimated or measured deflection reaches `contact_guard`
    (plate contact at x = 1); a non-finite estimate gives u = 0 (counted as a rejected
    input); ĝ ≥ g_min. Adaptation is also frozen while u is saturated at u_max (anti-windup of
@@ -88,6 +90,7 @@ import math
 import numpy as np
 import scipy.linalg
 
+from mems_control.controllers.command_guard import SlewRateLimit
 from mems_control.controllers.fuzzy import TSFuzzyBasis, clip_to_ball, projected_step
 from mems_control.estimators.flatness_observer import (A_CHAIN, B_CHAIN, C_CHAIN,
                                                       ESTIMATE_NAMES, FlatnessObserver,
@@ -184,7 +187,7 @@ class AdaptiveFuzzyController:
                  theta_g0=0.35, m_theta_f=50.0, m_theta_g=50.0, g_min=0.02, u_max=3.0,
                  contact_guard=0.95, use_ub=False, literal_signs=False,
                  freeze_on_saturation=True, zeta_hat=None, max_adapt_dt=0.1,
-                 solve_each_tick=False):
+                 solve_each_tick=False, slew_rate=0.0):
         if not isinstance(reference, ReferenceFilter):
             raise TypeError('reference must be a ReferenceFilter (its own instance)')
         self.reference = reference
@@ -192,12 +195,14 @@ class AdaptiveFuzzyController:
         if self.basis.n_inputs != 3:
             raise ValueError('the fuzzy basis must have 3 inputs (y, ẏ, ÿ)')
         self.observer = None
+        self.slew = SlewRateLimit()
         self.set_params(K=K, K_o=K_o, r=r, rho=rho, Q1=Q1, Q2=Q2, gamma_f=gamma_f,
                         gamma_g=gamma_g, m_theta_f=m_theta_f, m_theta_g=m_theta_g,
                         g_min=g_min, u_max=u_max, contact_guard=contact_guard, use_ub=use_ub,
                         literal_signs=literal_signs,
                         freeze_on_saturation=freeze_on_saturation, zeta_hat=zeta_hat,
-                        max_adapt_dt=max_adapt_dt, solve_each_tick=solve_each_tick)
+                        max_adapt_dt=max_adapt_dt, solve_each_tick=solve_each_tick,
+                        slew_rate=slew_rate)
         L = self.basis.n_rules
         self.theta_f0 = np.broadcast_to(np.asarray(theta_f0, dtype=float), (L,)).copy()
         self.theta_g0 = np.broadcast_to(np.asarray(theta_g0, dtype=float), (L,)).copy()
@@ -241,6 +246,7 @@ class AdaptiveFuzzyController:
                 raise ValueError(f'zeta_hat must be finite and >= 0, got {z}')
         Q1 = _as_matrix('Q1', cur['Q1'])
         Q2 = _as_matrix('Q2', cur['Q2'])
+        slew_rate = SlewRateLimit.check_rate(cur['slew_rate'])
         key = (tuple(K), tuple(K_o), Q1.tobytes(), Q2.tobytes(), cur['r'], cur['rho'])
         if key != getattr(self, '_riccati_key', None):
             P1, res1 = solve_p1(K, Q1)
@@ -256,6 +262,7 @@ class AdaptiveFuzzyController:
                      'u_max', 'max_adapt_dt'):
             setattr(self, name, cur[name])
         self.contact_guard = float(cur['contact_guard'])
+        self.slew.rate = slew_rate
         self.use_ub = bool(cur['use_ub'])
         self.literal_signs = bool(cur['literal_signs'])
         self.freeze_on_saturation = bool(cur['freeze_on_saturation'])
@@ -275,6 +282,7 @@ class AdaptiveFuzzyController:
         self.last_setpoint = np.full(3, np.nan)
         self.last_flat_setpoint = np.full(4, np.nan)
         self.last_u = 0.0
+        self.slew.reset()
         self.counts = {'ticks': 0, 'rejected_inputs': 0, 'guard_cuts': 0, 'saturated': 0,
                        'projections_f': 0, 'projections_g': 0, 'g_floor': 0}
         self._diag = {}
@@ -384,11 +392,12 @@ class AdaptiveFuzzyController:
             finite = False
         if not finite:
             self.counts['rejected_inputs'] += 1
-            return self._out(0.0, 'rejected_input')
+            return self._out(self._limit(t, 0.0), 'rejected_input')
         y_meas = z[0] + e1
         xg = max(z[0], y_meas, float(x_guard) if x_guard is not None else -np.inf)
         if xg >= self.contact_guard:
             self.counts['guard_cuts'] += 1
+            self.slew.last = (t, 0.0)          # an immediate cut, not slew-limited
             return self._out(0.0, 'contact_guard')
 
         phi = self.basis(z)
@@ -403,17 +412,28 @@ class AdaptiveFuzzyController:
         u_raw = (y_d3 - f_hat - float(self.K @ e_hat) + u_c) / g_hat
         if not math.isfinite(u_raw):
             self.counts['rejected_inputs'] += 1
-            return self._out(0.0, 'non_finite_command')
+            return self._out(self._limit(t, 0.0), 'non_finite_command')
         u = min(max(u_raw, 0.0), self.u_max)
         sat_high = u_raw > self.u_max
         if u != u_raw:
             self.counts['saturated'] += 1
+        u = self._limit(t, u)
         if not (sat_high and self.freeze_on_saturation):
             self._theta_dot = (self.gamma_f * w * e1 * phi,
                                self.gamma_g * w * e1 * phi * u)
         self._diag = {'f_hat': f_hat, 'g_hat': g_hat, 'u_a': u_a, 'u_b': u_b, 'u_c': u_c,
                       'u_raw': u_raw, 'e1_tilde': e1, 'e_hat': e_hat.tolist()}
         return self._out(u, 'ok')
+
+    def _limit(self, t, u):
+        return self.slew.limit(t, u, 0.0, self.u_max)
+
+    def external_command(self, t, u):
+        """A command the law did not compute (the node's safe state), through the same bounds
+        [0, u_max] and slew limit, recorded as the last output. No adaptation step spans the
+        interval: the law was not in control."""
+        self._theta_dot = None
+        return self._out(self._limit(t, float(u)), 'external')
 
     def _out(self, u, status):
         u = float(u)
@@ -430,7 +450,7 @@ class AdaptiveFuzzyController:
              'theta_g_min': float(np.min(self.theta_g)),
              'p1n': self.p1n, 'solver': self.solver,
              'residual_P1': self.residuals['P1'], 'residual_P2': self.residuals['P2'],
-             'u': self.last_u}
+             'u': self.last_u, 'slew_limited': self.slew.limited}
         d.update(self._diag)
         d.update(self.counts)
         return d

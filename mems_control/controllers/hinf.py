@@ -12,7 +12,8 @@ Beyond the chapter (each a parameter):
 - in carrier mode B = [0,0,0,cos ντ]ᵀ vanishes twice a period, where (6.111) has no
   stabilizing solution (A is unstable): the last valid P is kept, the tick counted infeasible,
   and the feed-forward u_d/cos(ντ) is gated to zero where |cos ντ| < `ff_gate`;
-- saturation at ±`u_max`;
+- saturation at ±`u_max`, then the slew-rate limit |u_k − u_{k−1}| ≤ `slew_rate`·Ts
+  (`command_guard.SlewRateLimit`; 0, the default, is off);
 - method 'lqr' is the same law with ρ = ∞ (no disturbance term), the baseline.
 """
 import math
@@ -20,6 +21,7 @@ import time
 
 import numpy as np
 
+from mems_control.controllers.command_guard import SlewRateLimit
 from mems_control.riccati import PerTickRiccatiSolver, rho_min
 
 METHODS = ('hinf', 'lqr')
@@ -47,7 +49,7 @@ class HInfController:
     """Per-tick linearization + Riccati solve + (6.112) feedback (+ optional feed-forward)."""
 
     def __init__(self, model, setpoint, Q=None, r=0.01, rho=6.0, method='hinf',
-                 feedforward=True, u_max=50.0, ff_gate=0.2, solver=None):
+                 feedforward=True, u_max=50.0, ff_gate=0.2, solver=None, slew_rate=0.0):
         self.model = model
         self.setpoint = setpoint
         # trust_fast_infeasible: an infeasibility the fast path proved is not re-checked by
@@ -61,15 +63,23 @@ class HInfController:
         self.feedforward = bool(feedforward)
         self.u_max = self._positive('u_max', u_max)
         self.ff_gate = float(ff_gate)
-        self.P = None                 # last valid Riccati solution
-        self.u_prev = 0.0
+        self.slew = SlewRateLimit(slew_rate)
+        self.reset()
         self.last_setpoint = np.zeros(model.n)
         self.last_solution = None
-        self.last_x = None
         self.ticks = 0
         self.infeasible_ticks = 0
         self.saturated_ticks = 0
         self.solve_time = 0.0
+
+    def reset(self):
+        """Back to the initial state (a restarted plant): no last valid P, no warm start, no
+        previous command. Counters and parameters kept."""
+        self.P = None                 # last valid Riccati solution
+        self.u_prev = 0.0
+        self.last_x = None
+        self.solver.reset(clear_last_valid=True)
+        self.slew.reset()
 
     @staticmethod
     def _positive(name, value):
@@ -128,7 +138,18 @@ class HInfController:
         if abs(u) > self.u_max:
             self.saturated_ticks += 1
             u = math.copysign(self.u_max, u)
+        u = self.slew.limit(t, u, -self.u_max, self.u_max)
         self.u_prev = u
+        return u
+
+    def external_command(self, t, u):
+        """A command the law did not compute (the node's safe state), through the same
+        saturation and slew limit, recorded as the last applied. The Riccati warm start is
+        dropped: the next solve starts cold at wherever the estimate is by then."""
+        u = self.slew.limit(t, min(max(float(u), -self.u_max), self.u_max), -self.u_max,
+                            self.u_max)
+        self.u_prev = u
+        self.solver.reset()
         return u
 
     def diagnostics(self):
@@ -138,6 +159,7 @@ class HInfController:
             'ticks': self.ticks,
             'infeasible_ticks': self.infeasible_ticks,
             'saturated_ticks': self.saturated_ticks,
+            'slew_limited': self.slew.limited,
             'solve_time_us': self.solve_time * 1e6,
             'residual': float('nan') if sol is None else sol.residual,
             'solver': '' if sol is None else sol.method,

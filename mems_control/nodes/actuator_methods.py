@@ -79,7 +79,7 @@ def update_observer(obs, v):
 # -- controller ---------------------------------------------------------------------------
 _TUNABLE = ('r', 'rho', 'gamma_f', 'gamma_g', 'm_theta_f', 'm_theta_g', 'g_min', 'u_max',
             'contact_guard', 'use_ub', 'literal_signs', 'freeze_on_saturation',
-            'max_adapt_dt')
+            'max_adapt_dt', 'slew_rate')     # slew_rate: the controller node's guard_params
 
 
 def controller_specs():

@@ -1,9 +1,25 @@
-"""What every node of the loop shares: model parameters, stamp gate, rejections, diagnostics."""
+"""What every node of the loop shares: model parameters, stamp gate, rejections, diagnostics,
+and (estimator, controller) the plant's /clock.
+
+/clock is the time base of the loop: the plant publishes it once per sample, after the
+measurement. A node that follows it (`follow_clock`) keeps `clock_ns` and `period_ns` (the
+smallest of the last PERIOD_WINDOW positive increments between consecutive stamps: the last
+one, unless /clock messages were lost), refuses samples stamped more than
+`FUTURE_PERIODS` periods after it (`check_future`, reason `future`) and treats a clock that
+goes back as a restarted plant: `on_clock_reset` (stamp gate and state back to the start,
+counted as `clock_resets`). A restarted plant's first measurement reaches a node before the
+/clock that reveals the restart, so it is rejected as stale; one such sample is kept
+(`keep_stale`) and taken as the first sample after the reset if the clock jumps back to its
+stamp (`on_restart_sample`).
+"""
+import collections
 import dataclasses
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
 
+from mems_control import fast_io
 from mems_control.params import ConfigError, Param, ParameterSet
 from mems_control.ros_io import (InputRejected, RejectionLog, diagnostic_status, loop_qos,
                                  ns_to_stamp)
@@ -60,6 +76,12 @@ class LoopNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.last_stamp_ns = -1
         self.finished = False
+        self.clock_ns = None          # latest /clock stamp (follow_clock)
+        self.period_ns = None         # sample period seen on /clock
+        self.clock_resets = 0
+        self._increments = collections.deque(maxlen=PERIOD_WINDOW)
+        self._follows_clock = False
+        self._kept_stale = None       # (stamp_ns, sample) of the last stale sample
 
     def override(self, name, default):
         """A value given in the parameter file (before it is declared)."""
@@ -80,6 +102,64 @@ class LoopNode(Node):
         if stamp_ns < last:
             raise InputRejected('stale', f'stamp {stamp_ns} older than {last}')
 
+    # -- /clock -----------------------------------------------------------------------------
+    def follow_clock(self):
+        """Subscribe the plant's /clock with the loop QoS: reliable by default, since a lost
+        tick would cost the estimator's prediction of a dropped sample (lockstep waits for
+        it) and the watchdog a tick; best effort when the loop is."""
+        self._follows_clock = True
+        self.create_subscription(Clock, '/clock', self._on_clock, self.qos, raw=fast_io.raw())
+
+    def _on_clock(self, msg):
+        try:
+            t_ns = fast_io.read_clock(msg)
+            if t_ns == self.clock_ns:
+                raise InputRejected('duplicate', f'clock stamp {t_ns} again')
+        except InputRejected as exc:
+            self.rejections.reject('/clock', exc)
+            return
+        last, kept = self.clock_ns, self._kept_stale
+        self.clock_ns, self._kept_stale = t_ns, None
+        if last is not None and t_ns < last:
+            self.clock_resets += 1
+            self.get_logger().info(f'/clock went back from {last * 1e-9:.6f} to '
+                                   f'{t_ns * 1e-9:.6f}: plant restarted, {self.component} '
+                                   f'reset ({self.clock_resets} resets)')
+            self.on_clock_reset(t_ns)
+            if kept is not None and kept[0] == t_ns:
+                self.on_restart_sample(*kept)
+        elif last is not None:
+            self._increments.append(t_ns - last)
+            self.period_ns = min(self._increments)
+        self.on_clock(t_ns)
+
+    def on_clock(self, t_ns):
+        """A new /clock stamp (after a reset, if it was one)."""
+
+    def on_clock_reset(self, t_ns):
+        """The clock went back to t_ns: forget stamps and state (override)."""
+        self.last_stamp_ns = -1
+
+    def on_restart_sample(self, t_ns, sample):
+        """The kept stale sample stamped t_ns, after the reset at t_ns (override)."""
+
+    def keep_stale(self, t_ns, sample):
+        """Keep one sample rejected as stale, in case it is a restarted plant's first."""
+        if self._follows_clock:
+            self._kept_stale = (t_ns, sample)
+
+    def check_future(self, stamp_ns):
+        """Refuse a stamp more than FUTURE_PERIODS periods after the latest /clock."""
+        if self.period_ns and stamp_ns > self.clock_ns + FUTURE_PERIODS * self.period_ns:
+            raise InputRejected('future', f'stamp {stamp_ns} more than {FUTURE_PERIODS} '
+                                f'periods after /clock {self.clock_ns}')
+
+    def clock_age_periods(self, stamp_ns):
+        """(latest /clock − stamp) in periods; NaN without a clock period or a stamp."""
+        if stamp_ns is None or not self.period_ns:
+            return float('nan')
+        return (self.clock_ns - stamp_ns) / self.period_ns
+
     def diagnostic_values(self):
         """(level, message, values) of this node's /diagnostics status."""
         raise NotImplementedError
@@ -90,6 +170,8 @@ class LoopNode(Node):
         values['rejected_inputs'] = self.rejections.total
         values.update({f'rejected.{k}': c for k, c in self.rejections.counts.items()})
         values['parameter_refusals'] = self.params.refused
+        if self._follows_clock:
+            values['clock_resets'] = self.clock_resets
         arr = DiagnosticArray()
         arr.header.stamp = ns_to_stamp(max(self.last_stamp_ns, 0))
         arr.status = [diagnostic_status(f'{self.get_fully_qualified_name()}: {self.component}',
@@ -98,3 +180,5 @@ class LoopNode(Node):
 
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+FUTURE_PERIODS = 2
+PERIOD_WINDOW = 8

@@ -6,6 +6,19 @@ Methods: `hinf` (6.96–6.112) and `lqr` (ρ = ∞, the baseline) for the couple
 `adaptive_fuzzy` (6.32–6.67) for the microactuator, which reads the flatness observer's
 estimate (`x v q y_ddot e1_tilde`) and never the plant's ζ or r_e.
 
+Watchdog (both methods): the node follows the plant's /clock. When an estimate has been
+accepted before and the latest /clock is more than `watchdog_periods` periods after it, the
+controller is in the *safe state*: on every /clock tick it publishes the safe command stamped
+with that tick (so the plant takes it, and in lockstep it answers the sample): 0
+(`safe_mode: zero`) or the last command from an estimate decayed as u·exp(−(t − t_last)/τ),
+t_last that estimate's stamp, τ = `safe_decay` (`hold`), through the controller's saturation
+and slew limit. Entering and leaving are announced on /diagnostics at once (level ERROR while
+safe, message `safe state: ...`). The next estimate ends it; one stamped with a sample a safe
+command has answered already gives no command (counted `superseded_estimates`), later ones
+are processed normally. A /clock that goes back (a restarted plant) resets the controller
+(stamp gate, watchdog, warm starts, adaptive weights and reference). Estimates stamped more
+than 2 periods after the latest /clock are rejected (`future`).
+
 Runtime parameters (`ros2 param set /controller rho 8.0`) take effect at the next tick; a
 value that cannot work is refused with the reason, e.g. ρ below ρ_min at the current
 operating point (computed by bisection at that moment, and every `rho_min_period` seconds
@@ -19,10 +32,11 @@ import time
 
 from sensor_msgs.msg import JointState
 
+from mems_control.controllers.command_guard import SAFE_MODES, safe_value
 from mems_control.controllers.hinf import METHODS, HInfController, validate_weight_matrix
 from mems_control.nodes import actuator_methods
-from mems_control.nodes.base import (OK, WARN, LoopNode, loop_io_specs, model_from_values,
-                                      model_param_specs)
+from mems_control.nodes.base import (ERROR, OK, WARN, LoopNode, loop_io_specs,
+                                      model_from_values, model_param_specs)
 from mems_control.nodes.runtime import main_for
 from mems_control.params import ConfigError, Param
 from mems_control import fast_io
@@ -50,6 +64,20 @@ def reference_params():
     ]
 
 
+def guard_params():
+    """Watchdog, safe command and slew-rate limit (both methods)."""
+    return [
+        Param('watchdog_periods', 3, 'Safe state once the latest /clock is more than this many '
+              'periods after the last estimate (0: off).', 'int', lo=0, hi=1_000_000),
+        Param('safe_mode', 'zero', "Safe command: 'zero', or 'hold' the last command decaying "
+              'as exp(-(t - t_last)/safe_decay).', 'str', choices=SAFE_MODES),
+        Param('safe_decay', 1.0, "Decay time constant of 'hold' (simulated time units).",
+              lo=0.0, lo_open=True),
+        Param('slew_rate', 0.0, 'Slew-rate limit |u_k - u_k-1| <= slew_rate (t_k - t_k-1), '
+              'V per simulated time unit, after saturation (0: off).', lo=0.0),
+    ]
+
+
 def controller_params(model_name):
     n = MODELS[model_name].n
     return [
@@ -67,6 +95,7 @@ def controller_params(model_name):
         *reference_params(),
         Param('rho_min_period', 1.0, 'Wall seconds between ρ_min evaluations (0: off).',
               lo=0.0, hi=3600.0, read_only=True),
+        *guard_params(),
         *loop_io_specs(),
     ]
 
@@ -77,6 +106,7 @@ def adaptive_fuzzy_params(model_name):
         Param('method', 'adaptive_fuzzy', 'Control law.', 'str', choices=('adaptive_fuzzy',),
               read_only=True),
         *actuator_methods.controller_specs(),
+        *guard_params(),
         *loop_io_specs(),
     ]
 
@@ -106,6 +136,11 @@ class ControllerNode(LoopNode):
         self.state_names = MODELS[self.model_name].state_names
         estimate_names = actuator_methods.ESTIMATE_NAMES if self.adaptive else self.state_names
         self.tick_time = 0.0
+        self.last_estimate_ns = None  # stamp of the last accepted estimate
+        self.safe = False
+        self.safe_entries = 0
+        self.superseded_estimates = 0
+        self._u_law = 0.0             # the last command computed from an estimate
         self.pub_cmd = self.create_publisher(JointState, 'voltage_command', self.qos)
         self.pub_sp = self.create_publisher(JointState, 'setpoint', self.qos)
         # CDR bytes in and out on the loop topics (fast_io): no Python message objects
@@ -114,6 +149,7 @@ class ControllerNode(LoopNode):
         self._read_est = fast_io.reader(estimate_names)
         self.create_subscription(JointState, 'state_estimate', self._on_estimate, self.qos,
                                  raw=fast_io.raw())
+        self.follow_clock()
         if not self.adaptive and v['rho_min_period'] > 0:
             self.create_timer(v['rho_min_period'], self._update_rho_min)
         self.create_timer(v['diagnostics_period'], self.publish_diagnostics)
@@ -130,7 +166,8 @@ class ControllerNode(LoopNode):
         Q = validate_weight_matrix(v['Q'], model.n)
         if self.ctrl is None:
             self.ctrl = HInfController(model, setpoint, Q, v['r'], v['rho'], v['method'],
-                                       v['feedforward'], v['u_max'], v['ff_gate'])
+                                       v['feedforward'], v['u_max'], v['ff_gate'],
+                                       slew_rate=v['slew_rate'])
             return
         if v['method'] == 'hinf' and self.ctrl.last_x is not None:
             bound = self.ctrl.rho_min(Q=Q, r=v['r'])
@@ -142,20 +179,84 @@ class ControllerNode(LoopNode):
         c.model, c.setpoint, c.Q, c.r, c.rho = model, setpoint, Q, v['r'], v['rho']
         c.set_method(v['method'])
         c.feedforward, c.u_max, c.ff_gate = v['feedforward'], v['u_max'], v['ff_gate']
+        c.slew.rate = v['slew_rate']
 
     def _on_estimate(self, msg):
         try:
             t_ns, x_hat = self._read_est(msg)
-            self.check_stamp(t_ns)
         except InputRejected as exc:
             self.rejections.reject('state_estimate', exc)
             return
-        t0 = time.perf_counter()
-        u = self.ctrl.compute(t_ns * 1e-9, x_hat)
-        self.last_stamp_ns = t_ns
-        self.pub_cmd.publish(self._write_cmd(t_ns, (u,)))
-        self.tick_time = time.perf_counter() - t0
-        self.pub_sp.publish(self._write_sp(t_ns, self.ctrl.last_setpoint))
+        try:
+            self.check_stamp(t_ns, -1 if self.last_estimate_ns is None else self.last_estimate_ns)
+            self.check_future(t_ns)
+        except InputRejected as exc:
+            self.rejections.reject('state_estimate', exc)
+            if exc.reason == 'stale':
+                self.keep_stale(t_ns, x_hat)
+            return
+        self._estimate(t_ns, x_hat)
+
+    def on_restart_sample(self, t_ns, x_hat):
+        self._estimate(t_ns, x_hat)
+
+    def _estimate(self, t_ns, x_hat):
+        self.last_estimate_ns = t_ns
+        if t_ns <= self.last_stamp_ns:      # a safe command answered this sample already
+            self.superseded_estimates += 1
+        else:
+            t0 = time.perf_counter()
+            u = self._u_law = self.ctrl.compute(t_ns * 1e-9, x_hat)
+            self.last_stamp_ns = t_ns
+            self.pub_cmd.publish(self._write_cmd(t_ns, (u,)))
+            self.tick_time = time.perf_counter() - t0
+            self.pub_sp.publish(self._write_sp(t_ns, self.ctrl.last_setpoint))
+        if self.safe:
+            self._set_safe(False)
+
+    # -- watchdog ---------------------------------------------------------------------------
+    def on_clock(self, t_ns):
+        v = self.params.values
+        n = v['watchdog_periods']
+        stale = (n > 0 and self.last_estimate_ns is not None and self.period_ns is not None
+                 and t_ns - self.last_estimate_ns > n * self.period_ns)
+        if not stale:
+            if self.safe:                   # the watchdog was relaxed or turned off
+                self._set_safe(False)
+            return
+        entering = not self.safe
+        self.safe = True
+        if t_ns > self.last_stamp_ns:
+            t = t_ns * 1e-9
+            u = self.ctrl.external_command(t, safe_value(
+                v['safe_mode'], self._u_law, t, self.last_estimate_ns * 1e-9, v['safe_decay']))
+            self.last_stamp_ns = t_ns
+            self.pub_cmd.publish(self._write_cmd(t_ns, (u,)))
+        if entering:
+            self._set_safe(True)
+
+    def _set_safe(self, safe):
+        """Enter or leave the safe state: a log line and /diagnostics at once."""
+        self.safe = safe
+        if safe:
+            self.safe_entries += 1
+            self.get_logger().warning(self._safe_message())
+        else:
+            self.get_logger().info('estimates resumed: safe state left')
+        self.publish_diagnostics()
+
+    def _safe_message(self):
+        return (f'safe state: no estimate for '
+                f'{self.clock_age_periods(self.last_estimate_ns):.0f} periods, '
+                f'{self.params.values["safe_mode"]} command')
+
+    def on_clock_reset(self, t_ns):
+        super().on_clock_reset(t_ns)
+        self.ctrl.reset()
+        self.last_estimate_ns = None
+        self._u_law = 0.0
+        if self.safe:
+            self._set_safe(False)
 
     def _update_rho_min(self):
         """Hand a ρ_min bisection (~30 verified scipy solves, ~40 ms) at the last operating
@@ -192,13 +293,17 @@ class ControllerNode(LoopNode):
 
     def diagnostic_values(self):
         values = dict(self.ctrl.diagnostics())
-        if self.adaptive:
-            values['tick_time_us'] = self.tick_time * 1e6
-            return OK, 'running', values
-        values.update({'tick_time_us': self.tick_time * 1e6, 'rho': self.ctrl.rho,
-                       'rho_min': self.rho_min_value,
-                       'hamiltonian_rho_min': self.hamiltonian_rho_min})
-        level = WARN if self.ctrl.infeasible_ticks else OK
+        age = self.clock_age_periods(self.last_estimate_ns)
+        values.update({'tick_time_us': self.tick_time * 1e6, 'safe_state': self.safe,
+                       'safe_entries': self.safe_entries, 'estimate_age_periods': age,
+                       'superseded_estimates': self.superseded_estimates})
+        level = OK
+        if not self.adaptive:
+            values.update({'rho': self.ctrl.rho, 'rho_min': self.rho_min_value,
+                           'hamiltonian_rho_min': self.hamiltonian_rho_min})
+            level = WARN if self.ctrl.infeasible_ticks else OK
+        if self.safe:
+            return ERROR, self._safe_message(), values
         return level, 'running', values
 
 

@@ -1,15 +1,31 @@
 """The `estimator` node: full state from sparse measurements (DESIGN.md §5).
 
-Subscribes `measurement` and `voltage_command`, publishes `state_estimate` (stamp of the
-measurement used) and `/diagnostics`. Methods: `hinf_kf` (6.124–6.125), `ekf` (filterpy),
-and for the microactuator `flatness_observer` (6.43–6.44), whose estimate carries
-`x v q y_ddot e1_tilde` (the flat ÿ and the innovation the adaptive controller needs).
+Subscribes `measurement`, `voltage_command` and the plant's `/clock`, publishes
+`state_estimate` (stamp of the measurement used) and `/diagnostics`. Methods: `hinf_kf`
+(6.124–6.125), `ekf` (filterpy), and for the microactuator `flatness_observer` (6.43–6.44),
+whose estimate carries `x v q y_ddot e1_tilde` (the flat ÿ and the innovation the adaptive
+controller needs).
 
 Measurement k is processed with the command that answers measurement k−1 (the input applied
 over [t_{k−1}, t_k]). If that command has not arrived yet the measurement waits for it, at
 most `command_wait` wall seconds or until the next measurement, and is then processed with the
 last command received (counted as `missing_commands`). This makes a lockstep run
 deterministic whatever order the executor delivers the two topics in.
+
+Dropouts: the plant publishes /clock t_k after measurement k, so a /clock stamp with no
+measurement for it within `loss_wait` wall seconds (the two topics are not ordered with
+respect to each other on the wire; in one process the measurement is already queued) is a
+lost sample. It takes the measurement's path with y = None (time update only, the same wait
+for its command) and the prediction is published stamped t_k, which answers the sample in
+lockstep as `closed_loop.run_loop` does. After `max_predictions` consecutive missing samples
+the estimator stops publishing (the controller's watchdog takes over) and is *degraded*
+(/diagnostics at once, level ERROR); it goes on predicting, unpublished, and the next
+measurement ends it. Samples that neither a measurement nor a /clock announced (a gap of more
+than one period, e.g. lost /clock messages) are stepped through with y = None, unpublished,
+before the next sample, so that the filter propagates the time that passed (its time update
+covers one period). A measurement that arrives after its sample was predicted is rejected as
+a duplicate. A /clock that goes back (a restarted plant) resets the estimator to its initial
+prior and drops what is pending (`base.LoopNode`).
 """
 import collections
 import time
@@ -19,8 +35,8 @@ from sensor_msgs.msg import JointState
 
 from mems_control.estimators import ESTIMATORS, make_estimator
 from mems_control.nodes import actuator_methods
-from mems_control.nodes.base import (OK, WARN, LoopNode, loop_io_specs, model_from_values,
-                                      model_param_specs)
+from mems_control.nodes.base import (ERROR, OK, WARN, LoopNode, loop_io_specs,
+                                      model_from_values, model_param_specs)
 from mems_control.nodes.runtime import main_for
 from mems_control.params import ConfigError, Param
 from mems_control import fast_io
@@ -31,6 +47,7 @@ COMMAND_NAMES = ('voltage',)
 
 
 FILTERS = ('hinf_kf', 'ekf')
+MAX_GAP_STEPS = 10_000      # unannounced samples stepped through at most, per gap
 
 
 def common_params(model_name, method):
@@ -40,6 +57,11 @@ def common_params(model_name, method):
               read_only=True),
         Param('command_wait', 0.5, 'Wall seconds a measurement waits for its command.',
               lo=0.0, hi=60.0),
+        Param('loss_wait', 0.002, 'Wall seconds a /clock tick waits for its measurement before '
+              'the sample counts as lost (0: at once).', lo=0.0, hi=10.0, read_only=True),
+        Param('max_predictions', 10, 'Consecutive missing samples answered by a published '
+              'prediction; beyond them the estimator is degraded and publishes nothing.',
+              'int', lo=0, hi=1_000_000),
         *loop_io_specs(),
     ]
 
@@ -112,6 +134,11 @@ class EstimatorNode(LoopNode):
         self.missing_commands = 0
         self.failures = 0
         self.step_time = 0.0
+        self.predictions = 0                        # samples stepped with y = None
+        self.unpublished_predictions = 0            # of those: not published
+        self.consecutive_missing = 0
+        self.degraded = False
+        self.lost_at = None                         # /clock stamp waiting for its measurement
         self.pub_est = self.create_publisher(JointState, 'state_estimate', self.qos)
         # CDR bytes in and out on the loop topics (fast_io): no Python message objects
         self._write_est = fast_io.writer(self.state_names)
@@ -121,8 +148,13 @@ class EstimatorNode(LoopNode):
                                  raw=fast_io.raw())
         self.create_subscription(JointState, 'voltage_command', self._on_command, self.qos,
                                  raw=fast_io.raw())
+        self.follow_clock()        # after `measurement`: the same order as the plant's
         self.create_timer(max(0.01, v['command_wait'] / 2) if v['command_wait'] > 0 else 0.01,
                           self._on_wait_timer)
+        self._loss_timer = None
+        if v['loss_wait'] > 0:
+            self._loss_timer = self.create_timer(v['loss_wait'], self._resolve_loss)
+            self._loss_timer.cancel()
         self.create_timer(v['diagnostics_period'], self.publish_diagnostics)
 
     # -- parameters -------------------------------------------------------------------------
@@ -178,10 +210,64 @@ class EstimatorNode(LoopNode):
     def _on_measurement(self, msg):
         try:
             t_ns, y = self._read_meas(msg)
-            self.check_stamp(t_ns, newest_ns=self._newest_ns())
         except InputRejected as exc:
             self.rejections.reject('measurement', exc)
             return
+        try:
+            self.check_stamp(t_ns, newest_ns=self._newest_ns())
+            self.check_future(t_ns)
+        except InputRejected as exc:
+            self.rejections.reject('measurement', exc)
+            if exc.reason == 'stale':
+                self.keep_stale(t_ns, y)
+            return
+        if self.lost_at is not None:
+            if t_ns == self.lost_at:
+                self._cancel_loss()
+            else:                        # a later sample: the one awaited was lost
+                self._resolve_loss()
+        self._sample(t_ns, y)
+
+    def on_clock(self, t_ns):
+        self._resolve_loss()             # an earlier tick still waiting: its sample was lost
+        if t_ns > self._newest_ns():     # no measurement for this sample (yet)
+            if self._loss_timer is None:
+                self._sample(t_ns, None)
+            else:
+                self.lost_at = t_ns
+                self._loss_timer.reset()
+
+    def _cancel_loss(self):
+        self.lost_at = None
+        if self._loss_timer is not None:
+            self._loss_timer.cancel()
+
+    def _resolve_loss(self):
+        """The sample of the /clock tick waiting for its measurement was lost."""
+        t_ns = self.lost_at
+        if t_ns is None:
+            return
+        self._cancel_loss()
+        if t_ns > self._newest_ns():
+            self._sample(t_ns, None)
+
+    def on_clock_reset(self, t_ns):
+        super().on_clock_reset(t_ns)
+        self.est.reset()
+        self.commands.clear()
+        self.u_last = 0.0
+        self.pending = None
+        self.prev_ns = None
+        self._cancel_loss()
+        self.consecutive_missing = 0
+        self._set_degraded(False)
+
+    def on_restart_sample(self, t_ns, y):
+        self._sample(t_ns, y)
+
+    def _sample(self, t_ns, y):
+        """Sample t_ns (y None: missing): processed now, or pending the command that answers
+        the previous sample."""
         if self.pending is not None:     # its command never came: use the last one
             self._flush_pending()
         if self.prev_ns is None:
@@ -210,6 +296,7 @@ class EstimatorNode(LoopNode):
     def _process(self, t_ns, y, u_prev):
         t0 = time.perf_counter()
         try:
+            u_prev = self._step_through_gap(t_ns, u_prev)
             x_hat = self.est.step(t_ns * 1e-9, y, u_prev)
         except (ValueError, np.linalg.LinAlgError) as exc:
             self.failures += 1
@@ -219,16 +306,71 @@ class EstimatorNode(LoopNode):
         self.step_time = time.perf_counter() - t0
         self.prev_ns = t_ns
         self.last_stamp_ns = t_ns
+        if y is None:
+            self._missing()
+            if self.degraded:
+                return
+        else:
+            self.consecutive_missing = 0
         out = self._output(x_hat)
         if not np.all(np.isfinite(out)):
             self.failures += 1
             return
         self.pub_est.publish(self._write_est(t_ns, out))
+        if y is not None:
+            self._set_degraded(False)
+
+    def _missing(self, published=True):
+        """Count a sample stepped with y = None; beyond max_predictions: degraded."""
+        self.predictions += 1
+        self.consecutive_missing += 1
+        if self.consecutive_missing > self.params.values['max_predictions']:
+            self._set_degraded(True)
+        if self.degraded or not published:
+            self.unpublished_predictions += 1
+
+    def _step_through_gap(self, t_ns, u_prev):
+        """Step the samples between the last one and t_ns that nothing announced with
+        y = None (unpublished, at most MAX_GAP_STEPS); returns the command over the last
+        interval before t_ns."""
+        period = self.period_ns
+        if self.prev_ns is None or not period:
+            return u_prev
+        gap = round((t_ns - self.prev_ns) / period) - 1
+        if gap > MAX_GAP_STEPS:
+            self.get_logger().warning(f'{gap} samples lost before t={t_ns * 1e-9:.4f}: '
+                                      f'stepping through the first {MAX_GAP_STEPS} only')
+            gap = MAX_GAP_STEPS
+        s, u = self.prev_ns, u_prev
+        for _ in range(gap):
+            s += period
+            self.est.step(s * 1e-9, None, u)
+            self._missing(published=False)
+            u = self.commands.get(s, u)
+        return u
+
+    def _set_degraded(self, degraded):
+        if degraded == self.degraded:
+            return
+        self.degraded = degraded
+        if degraded:
+            self.get_logger().error(f'degraded: {self.consecutive_missing} consecutive '
+                                    'missing samples, no estimate published until a '
+                                    'measurement arrives')
+        else:
+            self.get_logger().info('measurements resumed: estimator no longer degraded')
+        self.publish_diagnostics()
 
     def diagnostic_values(self):
         values = dict(self.est.diagnostics())
         values.update({'step_time_us': self.step_time * 1e6,
-                       'missing_commands': self.missing_commands, 'failures': self.failures})
+                       'missing_commands': self.missing_commands, 'failures': self.failures,
+                       'degraded': self.degraded, 'predictions': self.predictions,
+                       'unpublished_predictions': self.unpublished_predictions,
+                       'consecutive_missing': self.consecutive_missing})
+        if self.degraded:
+            return ERROR, (f'degraded: {self.consecutive_missing} consecutive missing samples, '
+                           'no estimate published'), values
         level = WARN if self.failures or values.get('theta_fallbacks', 0) else OK
         return level, 'running', values
 
