@@ -10,8 +10,11 @@ Sections (DESIGN.md §3.1, issue #7):
   and setpoint messages) against the same tick solving with scipy (`solve_hinf_care`);
 * ``kf_step`` — one H∞ KF step (6.124–6.125) with the scalar RK4 fast path against the
   generic numpy RK4 and filterpy's EKF;
-* ``lockstep`` — closed-loop steps per second in one process: the ROS-free loop (fast path
-  against the generic path), and through the topics (`mems run`'s `LoopSession`, no
+* ``compiled`` — each caller of a numba kernel (`mems_sim.jit`) against the same call on
+  its plain numpy/Python path: plant RK4 period, H∞ KF step, per-tick Riccati solve,
+  controller compute;
+* ``lockstep`` — closed-loop steps per second in one process: the ROS-free loop (compiled
+  kernels against their plain path, and that against the generic numpy RK4), and through the topics (`mems run`'s `LoopSession`, no
   recording) with the full computation against the same loop doing trivial work;
 * ``realtime`` — plant, estimator and controller as three processes, realtime plant at
   250/500/1000 Hz: achieved rate, ticks answered before the next tick, sense→actuate latency
@@ -344,21 +347,79 @@ def bench_kf_step(traj, n_steps=None):
             'max_abs_difference_fast_vs_generic': dx, 'theta': fast.theta}
 
 
-def bench_lockstep_core(duration, fast=True):
-    """ROS-free closed loop (`closed_loop.run_loop`) of vdp_duffing: steps per second."""
+def bench_lockstep_core(duration, fast=True, compiled=True):
+    """ROS-free closed loop (`closed_loop.run_loop`) of vdp_duffing: steps per second;
+    `fast` = the models' scalar RK4 (else the generic numpy RK4), `compiled` = the numba
+    kernels (`mems_sim.jit`, else their plain path)."""
     import mems_sim.integrate as integ
     from mems_control.closed_loop import run_loop
+    from mems_sim import jit
     _, (sim, est, ctrl, steps) = build_core(duration=duration)
     keep = integ.FAST_PATH
     integ.FAST_PATH = fast
     try:
-        t0 = time.perf_counter()
-        out = run_loop(sim, est, ctrl, steps)
-        wall = time.perf_counter() - t0
+        with jit.reference_path(not compiled):
+            t0 = time.perf_counter()
+            out = run_loop(sim, est, ctrl, steps)
+            wall = time.perf_counter() - t0
+            used = jit.ENABLED
     finally:
         integ.FAST_PATH = keep
     return {'steps': int(len(out['t'])), 'wall_s': wall, 'steps_per_s': len(out['t']) / wall,
-            'fast_path': fast}
+            'fast_path': fast, 'compiled': used}
+
+
+def bench_compiled(traj, n_ticks=None):
+    """Each compiled kernel's caller against the same call on the plain path (numpy/LAPACK
+    and Python floats, `jit.reference_path()`), interleaved along the recorded closed loop:
+    the plant's RK4 period (`integrate_period` with the disturbance), the H∞ KF step, the
+    per-tick Riccati solve and the controller's `compute`. µs median/p99 per side, the ratio
+    of the medians, and the largest difference seen (x, x̂, P, u)."""
+    from mems_control.riccati import PerTickRiccatiSolver
+    from mems_sim import jit
+    from mems_sim.integrate import integrate_period
+    params = traj['params']
+    p = params['plant']['ros__parameters']
+    objs = [core_objects(params) for _ in range(2)]          # [compiled, plain]
+    solvers = [PerTickRiccatiSolver(), PerTickRiccatiSolver()]
+    model = objs[0][0].model
+    ctl = objs[0][2]
+    d = np.array([0.01, -0.02, 0.005, 0.03])
+    t_all, xs, xh, ys, us = traj['t'], traj['x'], traj['x_hat'], traj['y'], traj['u']
+    n = len(t_all) if n_ticks is None else min(n_ticks, len(t_all))
+    pc = time.perf_counter_ns
+    names = ('plant_rk4_period', 'hinf_kf_step', 'riccati_solve', 'controller_compute')
+    times = {k: ([], []) for k in names}
+    diff = dict.fromkeys(names, 0.0)
+
+    def timed(name, side, fn):
+        with jit.reference_path(side == 1):
+            t0 = pc()
+            out = fn()
+            times[name][side].append(pc() - t0)
+        return out
+    for i in range(n):
+        t, u_prev = float(t_all[i]), float(us[i - 1]) if i else 0.0
+        A, B = model.jacobian(xh[i]), model.input_matrix(t)
+        res = {}
+        for side in ((0, 1) if i % 2 else (1, 0)):
+            sim, est, ctrl, _ = objs[side]
+            res[side] = (
+                timed('plant_rk4_period', side, lambda: integrate_period(
+                    model, t, xs[i], float(us[i]), p['dt'], p.get('substeps', 10), d)[1]),
+                timed('hinf_kf_step', side, lambda: est.step(t, ys[i], u_prev)),
+                timed('riccati_solve', side, lambda: solvers[side].solve(
+                    A, B, ctl.Q, ctl.r, ctl.effective_rho).P),
+                timed('controller_compute', side, lambda: ctrl.compute(t, xh[i])))
+        for name, a, b in zip(names, res[0], res[1]):
+            if a is not None and b is not None:
+                diff[name] = max(diff[name], float(np.max(np.abs(np.asarray(a) - b))))
+    out = {'ticks': n, 'compiled_available': jit.AVAILABLE}
+    for name in names:
+        c, r = _stats_us(times[name][0]), _stats_us(times[name][1])
+        out[name] = {'compiled': c, 'plain': r, 'ratio_median': r['median_us'] / c['median_us'],
+                     'max_abs_difference': diff[name]}
+    return out
 
 
 class _TrivialWork:
@@ -430,14 +491,63 @@ def _node_env(domain):
     return env
 
 
+class DiagnosticsListener:
+    """The newest /diagnostics values of each node (keyed by component: plant, estimator,
+    controller), heard on ROS domain `domain` from this process."""
+
+    def __init__(self, domain):
+        import rclpy
+        import rclpy.context
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.experimental import EventsExecutor
+        self.ctx = rclpy.context.Context()
+        rclpy.init(context=self.ctx, domain_id=int(domain))
+        self.node = rclpy.create_node('bench_diagnostics', context=self.ctx)
+        self.latest = {}
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
+        self.executor = EventsExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+
+    def _on_diagnostics(self, msg):
+        for status in msg.status:
+            self.latest[status.name.rpartition(': ')[2]] = {
+                kv.key: _diagnostic_value(kv.value) for kv in status.values}
+
+    def spin_for(self, seconds):
+        end = time.monotonic() + seconds
+        while (left := end - time.monotonic()) > 0:
+            self.executor.spin_once(timeout_sec=min(left, 0.05))
+
+    def close(self):
+        import rclpy
+        self.executor.remove_node(self.node)
+        self.node.destroy_node()
+        self.executor.shutdown()
+        if self.ctx.ok():
+            rclpy.shutdown(context=self.ctx)
+
+
+def _diagnostic_value(text):
+    """A /diagnostics value string as the number or bool it was published from."""
+    if text in ('True', 'False'):
+        return text == 'True'
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
 def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1,
                    domain=None, sample_period=0.5, scenario='vdp_duffing', keep_series=False,
-                   node_params=None):
+                   node_params=None, diagnostics=False):
     """Plant (realtime at `rate` Hz), estimator and controller as three processes.
 
     The plant's `stats_file` gives the achieved rate, the ticks answered before the next
     tick and the sense→actuate latency; /proc gives CPU (fraction of one core over the run)
-    and RSS per node, sampled every `sample_period` s (rss_first/rss_last/rss_max).
+    and RSS per node, sampled every `sample_period` s (rss_first/rss_last/rss_max). With
+    `diagnostics`, the last /diagnostics values of each node (rejected inputs, ...) too.
     """
     from mems_control.config_files import resolve_scenario
     domain = 150 + os.getpid() % 50 if domain is None else int(domain)
@@ -456,6 +566,8 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
         for item in assignments:
             extra[name] += ['-p', item]
     procs, samples = {}, {}
+    listener = DiagnosticsListener(domain) if diagnostics else None
+    wait = listener.spin_for if listener else time.sleep
     try:
         for name in ('controller', 'estimator', 'plant'):
             procs[name] = subprocess.Popen(
@@ -469,13 +581,17 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
                 s = _proc_sample(p.pid)
                 if s is not None:
                     samples.setdefault(name, []).append((now, *s))
-            time.sleep(sample_period)
+            wait(sample_period)
         plant_rc = procs['plant'].poll()
         for name in ('estimator', 'controller'):
             s = _proc_sample(procs[name].pid)
             if s is not None:
                 samples.setdefault(name, []).append((time.monotonic(), *s))
+        if listener:        # the plant's last status; one more (1 s period) from the others
+            listener.spin_for(1.5)
     finally:
+        if listener:
+            listener.close()
         for p in procs.values():
             if p.poll() is None:
                 p.send_signal(signal.SIGINT)
@@ -506,19 +622,23 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
             nodes[name]['rss_series_kb'] = [[round(t - t0, 2), r] for t, _, r in rows]
     if 'plant' in nodes:
         nodes['plant']['max_rss_kb_getrusage'] = stats.get('max_rss_kb')
-    return {'rate_hz': float(rate), 'seconds': seconds, 'executor': executor,
-            'reliable': reliable, 'qos_depth': qos_depth,
-            'achieved_rate_hz': stats['achieved_rate_hz'], 'ticks': stats['ticks'],
-            'in_time_fraction': stats['in_time_fraction'],
-            'command_misses': stats['command_misses'], 'latency': stats['latency'],
-            'nodes': nodes}
+    out = {'rate_hz': float(rate), 'seconds': seconds, 'executor': executor,
+           'reliable': reliable, 'qos_depth': qos_depth,
+           'achieved_rate_hz': stats['achieved_rate_hz'], 'ticks': stats['ticks'],
+           'in_time_fraction': stats['in_time_fraction'],
+           'command_misses': stats['command_misses'], 'latency': stats['latency'],
+           'nodes': nodes}
+    if listener:
+        out['diagnostics'] = listener.latest
+    return out
 
 
 def bench_soak(seconds, rate=1000.0, executor='events', reliable=False, qos_depth=1,
-               domain=None):
-    """One long realtime run; RSS per node sampled every second: growth after warm-up."""
+               domain=None, sample_period=1.0):
+    """One long realtime run; RSS per node sampled every `sample_period` s: growth after
+    warm-up; the nodes' last /diagnostics (rejected inputs, safe-state entries, ...)."""
     res = bench_realtime(rate, seconds, executor, reliable, qos_depth, domain=domain,
-                         sample_period=1.0, keep_series=True)
+                         sample_period=sample_period, keep_series=True, diagnostics=True)
     for node in res['nodes'].values():
         series = node['rss_series_kb']
         # warm-up: imports, first solves, DDS pools (~5-10 s); growth is counted after it
@@ -549,6 +669,8 @@ def machine_info():
         pass
     import scipy
     info['scipy'] = scipy.__version__
+    from mems_sim import jit
+    info['numba'] = jit.version() if jit.AVAILABLE else 'off'
     try:
         from importlib.metadata import version
         info['rclpy'] = version('ros-jazzy-rclpy')
@@ -588,11 +710,14 @@ def run_bench(quick=False, realtime=True, rates=REALTIME_RATES, seconds=None, so
     res['controller_tick'] = bench_controller_tick(traj)
     log('H-infinity KF step ...')
     res['kf_step'] = bench_kf_step(traj)
+    log('compiled kernels vs their plain path ...')
+    res['compiled'] = bench_compiled(traj, 200 if quick else None)
     log('lockstep, ROS-free ...')
     core_d = 4.0 if quick else 40.0
     res['lockstep'] = {
         'core_fast': bench_lockstep_core(core_d, fast=True),
-        'core_generic': bench_lockstep_core(1.0 if quick else 10.0, fast=False),
+        'core_plain': bench_lockstep_core(core_d / 4.0, fast=True, compiled=False),
+        'core_generic': bench_lockstep_core(1.0 if quick else 10.0, fast=False, compiled=False),
     }
     log('lockstep through the topics, one process ...')
     ros_d = 0.5 if quick else 10.0
@@ -657,7 +782,8 @@ def format_table(res):
     """The benchmark as a plain-text table."""
     m = res['machine']
     lines = [f"machine: {m.get('cpu')}, {m['cpus']} cores, load {m.get('load_average')}; "
-             f"Python {m['python']}, numpy {m['numpy']}, scipy {m['scipy']}, rclpy "
+             f"Python {m['python']}, numpy {m['numpy']}, scipy {m['scipy']}, numba "
+             f"{m.get('numba')}, rclpy "
              f"{m['rclpy']}, {m['rmw']}", '']
     ric = res['riccati']
     lines.append(f"per-tick Riccati (6.111), {ric['source']}")
@@ -683,10 +809,30 @@ def format_table(res):
     lines.append(f"  max |x_hat fast - generic| {kf['max_abs_difference_fast_vs_generic']:.1e}, "
                  f"max |u per-tick - scipy| {ct['max_abs_u_difference']:.1e}")
     lines.append('')
+    cp = res.get('compiled')
+    if cp:
+        lines.append('')
+        lines.append(f"{'compiled (numba) | plain path (median / p99 us)':<44}"
+                     f"{'compiled':>18}{'plain':>18}{'ratio':>8}  max |diff|")
+        labels = {'plant_rk4_period': 'plant RK4 period (10 sub-steps)',
+                  'hinf_kf_step': 'H-inf KF step (6.124-6.125)',
+                  'riccati_solve': 'per-tick Riccati solve (6.111)',
+                  'controller_compute': 'controller compute (Jacobian..u)'}
+        for key, label in labels.items():
+            v = cp[key]
+            lines.append(f"{label:<44}{_f(v['compiled']['median_us']):>9} /"
+                         f"{_f(v['compiled']['p99_us']):>7}{_f(v['plain']['median_us']):>9} /"
+                         f"{_f(v['plain']['p99_us']):>7}{v['ratio_median']:>7.1f}x"
+                         f"  {v['max_abs_difference']:.1e}")
+        if not cp['compiled_available']:
+            lines.append('  (numba not importable or MEMS_NUMBA=0: both columns are the plain path)')
+    lines.append('')
     ls = res['lockstep']
     lines.append(f"{'lockstep, one process (steps/s)':<44}{'project':>18}{'baseline':>18}")
-    lines.append(f"{'ROS-free loop: scalar RK4 | numpy RK4':<44}"
-                 f"{ls['core_fast']['steps_per_s']:>18.0f}{ls['core_generic']['steps_per_s']:>18.0f}")
+    lines.append(f"{'ROS-free loop: compiled | plain kernels':<44}"
+                 f"{ls['core_fast']['steps_per_s']:>18.0f}{ls['core_plain']['steps_per_s']:>18.0f}")
+    lines.append(f"{'ROS-free loop: plain | generic numpy RK4':<44}"
+                 f"{ls['core_plain']['steps_per_s']:>18.0f}{ls['core_generic']['steps_per_s']:>18.0f}")
     lines.append(f"{'through the topics: full | trivial work':<44}"
                  f"{ls['ros_full']['steps_per_s']:>18.0f}{ls['ros_trivial']['steps_per_s']:>18.0f}")
     if res.get('realtime'):
@@ -710,17 +856,8 @@ def format_table(res):
                          f"{_f(lat['p50_us'], '.0f'):>8}{_f(lat['p99_us'], '.0f'):>8}"
                          f"{_f(lat['max_us'], '.0f'):>8}  {cpu:<22}{rss:<22}")
     if 'soak' in res:
-        s = res['soak']
         lines.append('')
-        lines.append(f"soak {s['seconds']:g} s at {s['rate_hz']:g} Hz ({s['ticks']} ticks): in "
-                     f"time {_f(100 * (s['in_time_fraction'] or 0), '.1f')}%, p99 "
-                     f"{_f(s['latency']['p99_us'], '.0f')} us")
-        for k in ('plant', 'estimator', 'controller'):
-            v = s['nodes'].get(k)
-            if v:
-                lines.append(f"  {k:<11} RSS after warm-up {v['rss_warm_kb']} kB, at the end "
-                             f"{v['rss_last_kb']} kB: growth {v['rss_growth_kb']} kB "
-                             f"({_f(v['rss_slope_kb_per_min'], '.0f')} kB/min)")
+        lines.append(format_soak(res['soak']))
     lines.append('')
     lines.append('targets:')
     for name, t in res['targets'].items():
@@ -729,6 +866,38 @@ def format_table(res):
         lines.append(f"  {name:<30}{vs:>14}  target {t['target']!s:<14} "
                      f"{'met' if t['met'] else 'NOT met'}")
     return '\n'.join(ln.rstrip() for ln in lines)
+
+
+# counters of the nodes' /diagnostics shown beside the rejected inputs in the soak table
+SOAK_COUNTS = ('safe_entries', 'clock_resets', 'predictions', 'missing_commands', 'failures',
+               'infeasible_ticks', 'parameter_refusals')
+
+
+def format_soak(s):
+    """The soak run as text: rate, deadline misses, latency; per node RSS at the start, after
+    the warm-up and at the end (growth counted after the warm-up) and the rejected inputs."""
+    lat = s['latency']
+    lines = [f"soak {s['seconds']:g} s at {s['rate_hz']:g} Hz, qos "
+             f"{'reliable' if s['reliable'] else 'best effort'} depth {s['qos_depth']}: "
+             f"{s['ticks']} ticks, achieved {_f(s['achieved_rate_hz'])} Hz, in time "
+             f"{_f(None if s['in_time_fraction'] is None else 100 * s['in_time_fraction'])}% "
+             f"({s['command_misses']} deadline misses); sense-to-actuate latency p50 "
+             f"{_f(lat['p50_us'], '.0f')} us, p99 {_f(lat['p99_us'], '.0f')} us, max "
+             f"{_f(lat['max_us'], '.0f')} us",
+             f"  {'node':<11}{'RSS kB: start':>14}{'warm':>8}{'end':>8}{'growth':>8}"
+             f"{'kB/min':>8}{'rejected':>10}  counts"]
+    diags = s.get('diagnostics', {})
+    for k in ('plant', 'estimator', 'controller'):
+        v, d = s['nodes'].get(k), diags.get(k, {})
+        if not v:
+            continue
+        counts = ', '.join(f'{key}={val}' for key, val in d.items()
+                           if key.startswith('rejected.') or key in SOAK_COUNTS)
+        lines.append(f"  {k:<11}{v['rss_first_kb']:>14}{_f(v['rss_warm_kb'], 'd'):>8}"
+                     f"{v['rss_last_kb']:>8}{_f(v['rss_growth_kb'], 'd'):>8}"
+                     f"{_f(v['rss_slope_kb_per_min'], '.0f'):>8}"
+                     f"{d.get('rejected_inputs', '-'):>10}  {counts}")
+    return '\n'.join(lines)
 
 
 def add_arguments(parser):

@@ -19,6 +19,7 @@ import pytest
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PKG = 'mems_control'
 from ros_env import DOMAIN_ID  # noqa: E402  (a private domain, claimed by lock file)
+from proc_helpers import NodeProcess, ros_args  # noqa: E402
 BUILD_TIMEOUT = 600
 
 try:
@@ -127,20 +128,16 @@ def test_built_plant_runs_from_install_and_stops_on_sigterm(built, tmp_path):
     assert p.returncode == 0 and p.stdout.strip().startswith(site), (p.stdout, p.stderr)
 
     exe = str(built / 'lib' / PKG / 'mems_plant')
-    proc = subprocess.Popen([exe, '--ros-args', '-r', '__node:=plant_built'], cwd=str(tmp_path),
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = NodeProcess('mems_plant', argv=[exe, *ros_args(remaps={'__node': 'plant_built'})],
+                       env=env, cwd=str(tmp_path))
     try:
         up = wait_for_node('plant_built', proc, 30.0)
-        assert proc.poll() is None, proc.communicate()
+        assert proc.running, proc.describe()
         assert up, 'the built mems_plant never appeared on the ROS graph'
-        proc.send_signal(signal.SIGTERM)
-        out, err = proc.communicate(timeout=15)
+        proc.stop(signal.SIGTERM, timeout=15)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    assert proc.returncode == 0, (proc.returncode, err)
-    assert 'Traceback' not in err, err
+        proc.close()
+    proc.assert_clean_exit()
 
 
 def wait_for_node(name, proc, timeout):

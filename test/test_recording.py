@@ -8,8 +8,6 @@ import os
 import shutil
 import signal
 import struct
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -17,6 +15,7 @@ import pytest
 import yaml
 
 import ros_env  # noqa: F401  (isolation before rclpy starts)
+from proc_helpers import NodeProcess, ros_args
 from mems_control.bag_io import BagError, bag_metrics, read_run
 from mems_control.cli.main import main
 from mems_control.cli.replay import build_estimator, estimator_section, replay, score
@@ -251,11 +250,10 @@ def test_compare_puts_hinf_and_lqr_side_by_side(recorded, lqr_run, tmp_path, cap
 
 # -- the recorder as a process ----------------------------------------------------------------
 def _recorder(bag, storage, namespace='/dev7'):
-    return subprocess.Popen(
-        [sys.executable, '-m', 'mems_control.nodes.recorder_node', '--ros-args',
-         '-p', f'output:={bag}', '-p', f'storage:={storage}', '-p', 'flush_period:=0.2',
-         '-p', 'topics:=[measurement, true_state, /clock]', '-r', f'__ns:={namespace}'],
-        env=ros_env.subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return NodeProcess('mems_control.nodes.recorder_node', *ros_args(
+        params={'output': bag, 'storage': storage, 'flush_period': 0.2,
+                'topics': ['measurement', 'true_state', '/clock']},
+        remaps={'__ns': namespace}), name='recorder')
 
 
 class _Publisher:
@@ -281,7 +279,7 @@ class _Publisher:
     def wait_connected(self, proc, wall=30.0):
         t0 = time.monotonic()
         while not all(p.get_subscription_count() >= 1 for p in (self.meas, self.true, self.clock)):
-            assert proc.poll() is None, proc.communicate()
+            assert proc.running, proc.describe()
             assert time.monotonic() - t0 < wall, 'the recorder did not connect'
             time.sleep(0.05)
 
@@ -314,7 +312,7 @@ def _metadata_count(bag):
 def _wait_count(bag, proc, count, wall=20.0):
     t0 = time.monotonic()
     while _metadata_count(bag) < count:
-        assert proc.poll() is None, proc.communicate()
+        assert proc.running, proc.describe()
         assert time.monotonic() - t0 < wall, f'the bag never held {count} messages'
         time.sleep(0.05)
 
@@ -343,11 +341,9 @@ def test_sigkill_leaves_a_bag_readable_up_to_the_last_chunk(tmp_path, storage):
         feeder.publish(300)
         _wait_count(bag, proc, 900)
         feeder.publish(100)                 # some of these are still in memory: lost
-        proc.send_signal(signal.SIGKILL)
-        proc.communicate(timeout=10)
+        proc.kill()
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        proc.close()
         feeder.close()
     counts, total = _check_prefix(bag, 300)
     assert 900 <= total <= 1200
@@ -367,14 +363,12 @@ def test_sigterm_closes_the_bag_completely(tmp_path, storage):
         feeder.wait_connected(proc)
         feeder.publish(250)
         _wait_count(bag, proc, 750)
-        proc.send_signal(signal.SIGTERM)
-        out, err = proc.communicate(timeout=20)
+        proc.stop(signal.SIGTERM)
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        proc.close()
         feeder.close()
-    assert proc.returncode == 0, err
-    assert 'Traceback' not in err and 'closed: 750 messages' in err
+    proc.assert_clean_exit()
+    assert 'closed: 750 messages' in proc.stderr(), proc.describe()
     counts, total = _check_prefix(bag, 250)
     assert counts == {'/dev7/measurement': 250, '/dev7/true_state': 250, '/clock': 250}
     if storage == 'mcap':
