@@ -9,8 +9,9 @@ subscriber (the recorder, `ros2 topic echo`, the tests) sees ordinary JointState
 
 * `JointStateEncoder(names, field)`: a publisher's fixed layout (names, which of
   position/effort carries the values); `encode(stamp_ns, values)` → CDR bytes, ~2 µs.
-* `decode(data)` → (stamp_ns, names, position, velocity, effort), ~4 µs; anything but plain
-  little-endian CDR (XCDR1, encapsulation 0x0001) goes through rclpy's deserializer.
+* `decode(data)` → ((sec, nanosec), names, position, velocity, effort), ~4 µs; anything
+  but plain little-endian CDR (XCDR1, encapsulation 0x0001) goes through rclpy's
+  deserializer.
 * `JointStateReader(names, field).read(msg)` → (stamp_ns, validated values) from raw bytes
   or a message object, with the same rejections as `ros_io.read_joint_state`; bytes laid out
   as the encoder writes them are read at fixed offsets (~3 µs).
@@ -29,7 +30,8 @@ import struct
 
 import numpy as np
 
-from mems_control.ros_io import InputRejected, NS_PER_S, joint_state, values_by_name
+from mems_control.ros_io import (InputRejected, NS_PER_S, checked_stamp_ns, joint_state,
+                                 values_by_name)
 
 _CDR_LE = b'\x00\x01\x00\x00'
 _U32 = struct.Struct('<I')
@@ -91,7 +93,7 @@ class JointStateEncoder:
 
 
 def decode(data):
-    """(stamp_ns, names, position, velocity, effort) of serialized JointState bytes."""
+    """((sec, nanosec), names, position, velocity, effort) of serialized JointState bytes."""
     if data[:2] != b'\x00\x01':               # not little-endian plain CDR: use rclpy's
         return _decode_rclpy(data)
     unpack = struct.unpack_from
@@ -122,7 +124,7 @@ def decode(data):
             arrays.append(())
     if b + p > len(data):
         raise struct.error('truncated JointState')
-    return sec * NS_PER_S + nsec, tuple(names), arrays[0], arrays[1], arrays[2]
+    return (sec, nsec), tuple(names), arrays[0], arrays[1], arrays[2]
 
 
 def _decode_rclpy(data):
@@ -138,8 +140,8 @@ def _decode_rclpy(data):
 
 def _fields(msg):
     st = msg.header.stamp
-    return (int(st.sec) * NS_PER_S + int(st.nanosec), tuple(msg.name), tuple(msg.position),
-            tuple(msg.velocity), tuple(msg.effort))
+    return ((st.sec, st.nanosec), tuple(msg.name), tuple(msg.position), tuple(msg.velocity),
+            tuple(msg.effort))
 
 
 class JointStateView:
@@ -157,7 +159,7 @@ class JointStateView:
                 f = _decode_rclpy(bytes(msg))
         else:
             f = _fields(msg)
-        self.stamp_ns, self.names = f[0], f[1]
+        self.stamp_ns, self.names = checked_stamp_ns(*f[0]), f[1]
         self._fields = f[2:]
 
     def read(self, names, field='position'):
@@ -188,16 +190,18 @@ class JointStateReader:
             if (len(msg) >= self._size and msg[:2] == b'\x00\x01'
                     and msg[12:self._body_end] == self._body
                     and msg[self._tail_at:self._tail_at + len(self._tail)] == self._tail):
-                sec, nsec = _STAMP.unpack_from(msg, 4)
+                stamp_ns = checked_stamp_ns(*_STAMP.unpack_from(msg, 4))
                 values = self._vals.unpack_from(msg, self._body_end)
                 for v in values:
                     if not math.isfinite(v):
                         raise InputRejected('non_finite', f'{self.field} {list(values)}')
-                return sec * NS_PER_S + nsec, np.array(values)
+                return stamp_ns, np.array(values)
             view = JointStateView(msg)
             return view.stamp_ns, view.read(self.names, self.field)
-        from mems_control.ros_io import read_joint_state, stamp_to_ns
-        return stamp_to_ns(msg.header.stamp), read_joint_state(msg, self.names, self.field)
+        from mems_control.ros_io import read_joint_state
+        st = msg.header.stamp
+        return (checked_stamp_ns(st.sec, st.nanosec),
+                read_joint_state(msg, self.names, self.field))
 
 
 def read_clock(msg):
@@ -219,9 +223,7 @@ def read_clock(msg):
             sec, nsec = st.sec, st.nanosec
     else:
         sec, nsec = msg.clock.sec, msg.clock.nanosec
-    if sec < 0 or not 0 <= nsec < NS_PER_S:
-        raise InputRejected('malformed', f'clock stamp sec={sec} nanosec={nsec}')
-    return int(sec) * NS_PER_S + int(nsec)
+    return checked_stamp_ns(sec, nsec, 'clock stamp')
 
 
 def self_test():

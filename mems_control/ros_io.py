@@ -23,6 +23,14 @@ def stamp_to_ns(stamp):
     return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
 
 
+def checked_stamp_ns(sec, nanosec, what='stamp'):
+    """ns of an incoming (sec, nanosec); InputRejected('malformed') before 0 or for
+    nanosec ≥ 1e9 (no sample of the loop is stamped so: the same rule on every topic)."""
+    if sec < 0 or not 0 <= nanosec < NS_PER_S:
+        raise InputRejected('malformed', f'{what} sec={sec} nanosec={nanosec}')
+    return int(sec) * NS_PER_S + int(nanosec)
+
+
 def ns_to_stamp(ns):
     return Time(sec=int(ns // NS_PER_S), nanosec=int(ns % NS_PER_S))
 

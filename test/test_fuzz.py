@@ -42,6 +42,7 @@ from rclpy.serialization import deserialize_message, serialize_message  # noqa: 
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
+from mems_control.nodes.base import FUTURE_PERIODS  # noqa: E402
 from mems_control.nodes.controller_node import ControllerNode  # noqa: E402
 from mems_control.nodes.estimator_node import EstimatorNode  # noqa: E402
 from mems_sim.plant_node import PlantNode  # noqa: E402
@@ -108,7 +109,9 @@ def clock(sec, nanosec):
 def structural_reason(msg, names, field):
     """The rejection a message's content calls for (None: well formed), from the rules of
     DESIGN.md §5: arrays as long as the names, exactly the expected names (any order, no
-    repeat), finite values."""
+    repeat), finite values; first a stamp before 0 or with nanosec ≥ 1e9 is malformed."""
+    if msg.header.stamp.sec < 0 or msg.header.stamp.nanosec >= NS:
+        return 'malformed'
     values = list(getattr(msg, field))
     if len(values) != len(msg.name):
         return 'size'
@@ -301,24 +304,6 @@ def harnesses():
 # properties
 # --------------------------------------------------------------------------------------------
 
-def stamp_of(topic, msg):
-    stamp = msg.clock if topic == '/clock' else msg.header.stamp
-    return stamp_ns(stamp.sec, stamp.nanosec)
-
-
-def produced(h, d, topic):
-    """Messages on `topic` that the callback of delivery `d` published."""
-    return [m for t, m in h.outputs[d.start:d.end] if t == topic]
-
-
-def well_formed(h, d):
-    """The delivered JointState (None if malformed or not well formed)."""
-    msg = as_message(d.payload, JointState)
-    if msg is None or structural_reason(msg, *INPUTS[h.kind][d.topic]) is not None:
-        return None
-    return msg
-
-
 def check_example(h):
     """The properties every example (and every adversarial list) must satisfy."""
     assert not h.errors, h.errors
@@ -422,12 +407,12 @@ class Clock_:
         return back
 
     def future(self, s, strict=True):
-        """s more than 2 periods after the latest tick, whichever increment is the period
+        """s more than FUTURE_PERIODS periods after the latest tick, whichever increment is the period
         (`strict`: even for the smallest, else: even for the largest)."""
         if not self.increments:
             return False
         period = min(self.increments) if strict else max(self.increments)
-        return s > self.latest + 2 * period
+        return s > self.latest + FUTURE_PERIODS * period
 
 
 def check_gate(d, s, clk, behind, accepted_after):
@@ -728,9 +713,10 @@ def worst_cases(names, field, t, older, future):
     cases = [
         (js(names, field, good, sec, nsec), None),
         (js(names, field, good, sec, nsec), 'duplicate'),
-        (js(names, field, good, *split_ns(older)), 'stale'),
-        (js(names, field, good, -1, 999_999_999), 'stale'),            # stamp −1 ns
-        (js(names, field, good, -2 ** 31, 0), 'stale'),
+        (js(names, field, good, *split_ns(older)), 'stale' if older >= 0 else 'malformed'),
+        (js(names, field, good, -1, 999_999_999), 'malformed'),        # stamp −1 ns
+        (js(names, field, good, -2 ** 31, 0), 'malformed'),
+        (js(names, field, good, sec + 1, NS), 'malformed'),             # nanosec = 1e9
         (js(names, field, [math.nan] * n, *split_ns(t + PERIOD)), 'non_finite'),
         (js(names, field, [-math.inf] + good[1:], *split_ns(t + PERIOD)), 'non_finite'),
         (js(names, field, good + [1.0], *split_ns(t + PERIOD)), 'size'),
@@ -801,7 +787,7 @@ def test_worst_case_measurements_and_commands_to_the_estimator(harnesses):
 def test_worst_case_clock_ticks(harnesses):
     """/clock to the estimator and the controller: repeated → duplicate; negative second,
     nanosec ≥ 1e9 and broken bytes → malformed; going back → a reset (no rejection); a
-    measurement/estimate more than 2 periods after the latest tick → future."""
+    measurement/estimate more than FUTURE_PERIODS periods after the latest tick → future."""
     for kind, topic, names in (('estimator', '/measurement', ('x1', 'x3')),
                                ('controller', '/state_estimate', STATE_NAMES)):
         h = harnesses(kind)
@@ -816,7 +802,8 @@ def test_worst_case_clock_ticks(harnesses):
         assert [d.reason for d in h.deliveries] == [r for _, r in ticks], (
             kind, [d.reason for d in h.deliveries])
         n = len(h.deliveries)
-        for stamp, reason in ((5 * PERIOD + 1, 'future'), (5 * PERIOD, None)):
+        for stamp, reason in (((3 + FUTURE_PERIODS) * PERIOD + 1, 'future'),
+                              ((3 + FUTURE_PERIODS) * PERIOD, None)):
             h.send(topic, joint_state(names, 'position', [0.1] * len(names), 0, stamp))
             assert h.deliveries[-1].reason == reason, (stamp, h.deliveries[-1].reason)
         h.send('/clock', clock(0, PERIOD))               # back: a restarted plant
@@ -825,3 +812,35 @@ def test_worst_case_clock_ticks(harnesses):
         assert h.deliveries[-1].reason is None, 'the gate was reset with the clock'
         assert len(h.deliveries) == n + 4
         check_example(h)
+
+
+def test_run_collector_ignores_bad_messages():
+    """`mems run`'s collector skips (and counts) what it cannot read instead of raising out
+    of its callback: broken bytes and a stamp with nanosec = 1e9; a good row is kept."""
+    from mems_control.nodes.collector import RunCollector
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    try:
+        ex = EventsExecutor(context=ctx)
+        col = RunCollector(STATE_NAMES, context=ctx)
+        tester = Node('collector_tester', context=ctx)
+        pub = tester.create_publisher(JointState, 'true_state', QOS)
+        for nd in (col, tester):
+            ex.add_node(nd)
+        deadline = time.monotonic() + 10.0
+        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.01)
+        good = joint_state(STATE_NAMES, 'position', [0.1, 0.2, 0.3, 0.4], 0, PERIOD)
+        for payload in (*broken(good), joint_state(STATE_NAMES, 'position', [0.0] * 4, 1, NS),
+                        good):
+            pub.publish(payload)
+        while (col.rejected['true_state'] < 5 or not col.data['true_state']) and (
+                time.monotonic() < deadline):
+            ex.spin_once(timeout_sec=0.01)
+        assert col.rejected['true_state'] == 5
+        assert list(col.data['true_state']) == [PERIOD]
+        assert col.data['true_state'][PERIOD].tolist() == [0.1, 0.2, 0.3, 0.4]
+        col.destroy_node()
+        tester.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)

@@ -29,6 +29,7 @@ from mems_control.controllers.command_guard import SlewRateLimit, safe_value  # 
 from mems_control.controllers.hinf import HInfController, validate_weight_matrix  # noqa: E402
 from mems_control.estimators import make_estimator  # noqa: E402
 from mems_control.nodes import actuator_methods  # noqa: E402
+from mems_control.nodes.base import FUTURE_PERIODS  # noqa: E402
 from mems_control.nodes.base import model_from_values  # noqa: E402
 from mems_control.nodes.controller_node import ControllerNode, reference_from_values  # noqa
 from mems_control.nodes.estimator_node import EstimatorNode, _matrix  # noqa: E402
@@ -507,7 +508,7 @@ def test_clock_jump_back_resets_estimator_and_controller(h):
 def test_future_stamps_rejected_and_counted(h):
     """Once the clock's period is known, a measurement (estimator) or an estimate
     (controller) stamped more than 2 periods after the latest /clock is rejected as
-    `future`, counted on /diagnostics; 2 periods ahead is accepted."""
+    `future`, counted on /diagnostics; FUTURE_PERIODS ahead is accepted."""
     est = h.node(EstimatorNode)
     ctrl = h.node(ControllerNode, rho_min_period=0.0, watchdog_periods=0)
     h.connect(est, ctrl)
@@ -515,13 +516,14 @@ def test_future_stamps_rejected_and_counted(h):
     d.clock(0)
     d.clock(TS)
     h.spin_until(lambda: est.period_ns == TS and ctrl.period_ns == TS)
-    d.measure(4 * TS, y_at(4))
-    d.estimate(4 * TS, X_HAT)
+    ahead = (1 + FUTURE_PERIODS) * TS          # the latest /clock is at TS
+    d.measure(ahead + 1, y_at(2))
+    d.estimate(ahead + 1, X_HAT)
     h.settle()
     assert dict(est.rejections.counts) == {'future': 1}
     assert dict(ctrl.rejections.counts) == {'future': 1}
-    d.estimate(3 * TS, X_HAT)
-    h.spin_until(lambda: any(c[0] == 3 * TS for c in d.commands))
+    d.estimate(ahead, X_HAT)
+    h.spin_until(lambda: any(c[0] == ahead for c in d.commands))
     ctrl.publish_diagnostics()
     h.spin_until(lambda: d.status('controller') and
                  d.status('controller')[-1][2].get('rejected.future') == '1')

@@ -180,5 +180,9 @@ class LoopNode(Node):
 
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
-FUTURE_PERIODS = 2
+# A sample may legitimately lead the latest /clock that reached a node: with best-effort
+# depth-1 QoS a late event takes the newest sample, with its /clock ticks still queued
+# (seen as false rejections at 250 Hz under load with 2 periods). A bogus stamp up to this
+# far ahead costs at most this many samples rejected as stale afterwards.
+FUTURE_PERIODS = 10
 PERIOD_WINDOW = 8

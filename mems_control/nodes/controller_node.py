@@ -17,7 +17,7 @@ safe, message `safe state: ...`). The next estimate ends it; one stamped with a 
 command has answered already gives no command (counted `superseded_estimates`), later ones
 are processed normally. A /clock that goes back (a restarted plant) resets the controller
 (stamp gate, watchdog, warm starts, adaptive weights and reference). Estimates stamped more
-than 2 periods after the latest /clock are rejected (`future`).
+than FUTURE_PERIODS (10) periods after the latest /clock are rejected (`future`).
 
 Runtime parameters (`ros2 param set /controller rho 8.0`) take effect at the next tick; a
 value that cannot work is refused with the reason, e.g. ρ below ρ_min at the current
@@ -67,7 +67,7 @@ def reference_params():
 def guard_params():
     """Watchdog, safe command and slew-rate limit (both methods)."""
     return [
-        Param('watchdog_periods', 3, 'Safe state once the latest /clock is more than this many '
+        Param('watchdog_periods', 4, 'Safe state once the latest /clock is more than this many '
               'periods after the last estimate (0: off).', 'int', lo=0, hi=1_000_000),
         Param('safe_mode', 'zero', "Safe command: 'zero', or 'hold' the last command decaying "
               'as exp(-(t - t_last)/safe_decay).', 'str', choices=SAFE_MODES),
