@@ -46,8 +46,8 @@ from mems_sim.simulator import PlantSimulator
 # operating points); ĝ0 = 0.35. r = 0.1, ρ = 1, γ_g = 200, the fuzzy partition and g_min =
 # 0.02 are the prototype's values.
 DEFAULTS = {
-    'sim': {'dt': 1e-3, 'substeps': 2, 'sigma_v': 1e-4, 'sigma_w': 0.0, 'seed': 7,
-            'x0': [0.0, 0.0, 0.0]},
+    'sim': {'dt': 1e-3, 'substeps': 2, 'sigma_v': 1e-4, 'sigma_w': 0.0, 'dropout': 0.0,
+            'seed': 7, 'x0': [0.0, 0.0, 0.0]},
     'reference': {'levels': [0.2, 0.5, 0.7], 'step_time': 30.0, 'bandwidth': 1.0,
                   'y0': 0.0},
     'gains': {'K_poles': [-4.0, -4.0, -4.0], 'Ko_poles': [-10.0, -10.0, -10.0]},
@@ -116,7 +116,8 @@ def build_case(zeta, r_e, cfg):
     model = Microactuator(MicroactuatorParams(zeta=zeta, r_e=r_e))
     s = cfg['sim']
     sim = PlantSimulator(model, s['x0'], s['dt'], substeps=s['substeps'], measured=('x',),
-                         sigma_w=s['sigma_w'], sigma_v=s['sigma_v'], seed=s['seed'])
+                         sigma_w=s['sigma_w'], sigma_v=s['sigma_v'],
+                         dropout=s['dropout'], seed=s['seed'])
     obs, ctl = build_estimator_controller(cfg)
     return sim, obs, ctl
 

@@ -47,6 +47,23 @@ def test_ros_lockstep_run_equals_the_ros_free_loop(tmp_path):
     assert not metrics['contact'] and np.all(data['u'] >= 0.0)
 
 
+def test_ros_lockstep_run_with_dropouts_equals_the_ros_free_loop(tmp_path):
+    """Dropout 0.2: the flatness observer answers a lost sample with its prediction
+    (y = None) and the adaptive controller commands it, as `run_loop` does (1e-12)."""
+    duration = 2.0
+    params = prepare_params('microactuator', duration=duration,
+                            overrides=['plant.dropout=0.2'])
+    metrics, data = run_closed_loop(params, str(tmp_path), quiet=True, timeout=300,
+                                    record=False)
+    out = actuator_loop.run_case(1.0, 1.0, duration=duration,
+                                 overrides={'sim': {'dropout': 0.2}})['out']
+    assert metrics['ticks'] == len(out['t']) == 2000
+    assert metrics['command_misses'] == 0 and metrics['rejected_inputs'] == 0
+    np.testing.assert_allclose(data['x'], out['x'], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(data['u'], out['u'], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(data['x_hat'], out['x_hat'], rtol=0, atol=1e-12)
+
+
 def test_plate_contact_ends_the_run_cleanly(tmp_path):
     # Start near the fixed plate, moving towards it: contact whatever the command.
     params = prepare_params('microactuator', duration=5.0, overrides=[
