@@ -445,8 +445,11 @@ class _TrivialWork:
         ctrl.compute = compute
 
 
-def bench_lockstep_ros(duration, trivial=False, executor='events'):
-    """Lockstep through the topics in one process (`mems run` without recording): steps/s."""
+def bench_lockstep_ros(duration, trivial=False, executor='events', loop='future'):
+    """Lockstep through the topics in one process (`mems run` without recording): steps/s.
+
+    `loop`: 'future' dispatches as `mems run` does (`LoopSession.run_until_finished`),
+    'spin_once' in a Python `spin_once` loop (`LoopSession.spin_until`, the baseline)."""
     from mems_control.cli.run import LoopSession, prepare_params
     params = prepare_params('vdp_duffing', duration)
     fd, path = tempfile.mkstemp(suffix='.yaml')
@@ -457,14 +460,18 @@ def bench_lockstep_ros(duration, trivial=False, executor='events'):
                 _TrivialWork(session)
             session.start()
             t0 = time.perf_counter()
-            session.spin_until(lambda: session.plant.finished, max(120.0, 50.0 * duration))
+            wall_limit = max(120.0, 50.0 * duration)
+            if loop == 'future':
+                session.run_until_finished(wall_limit)
+            else:
+                session.spin_until(lambda: session.plant.finished, wall_limit)
             wall = time.perf_counter() - t0
             steps = session.plant.sim.k
             lat = session.plant.latency.summary()
     finally:
         os.unlink(path)
     return {'steps': int(steps), 'wall_s': wall, 'steps_per_s': steps / wall,
-            'trivial_work': trivial, 'executor': executor, 'latency': lat}
+            'trivial_work': trivial, 'executor': executor, 'loop': loop, 'latency': lat}
 
 
 # ----------------------------------------------------------------------------- realtime
@@ -723,6 +730,7 @@ def run_bench(quick=False, realtime=True, rates=REALTIME_RATES, seconds=None, so
     ros_d = 0.5 if quick else 10.0
     res['lockstep']['ros_full'] = bench_lockstep_ros(ros_d)
     res['lockstep']['ros_trivial'] = bench_lockstep_ros(ros_d, trivial=True)
+    res['lockstep']['ros_full_spin_once'] = bench_lockstep_ros(ros_d, loop='spin_once')
     res['realtime'] = []
     if realtime:
         secs = seconds or (1.5 if quick else 6.0)
@@ -835,6 +843,10 @@ def format_table(res):
                  f"{ls['core_plain']['steps_per_s']:>18.0f}{ls['core_generic']['steps_per_s']:>18.0f}")
     lines.append(f"{'through the topics: full | trivial work':<44}"
                  f"{ls['ros_full']['steps_per_s']:>18.0f}{ls['ros_trivial']['steps_per_s']:>18.0f}")
+    if 'ros_full_spin_once' in ls:
+        lines.append(f"{'through the topics: future | spin_once loop':<44}"
+                     f"{ls['ros_full']['steps_per_s']:>18.0f}"
+                     f"{ls['ros_full_spin_once']['steps_per_s']:>18.0f}")
     if res.get('realtime'):
         lines.append('')
         lines.append('realtime, three processes (qos: '

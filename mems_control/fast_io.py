@@ -16,6 +16,8 @@ subscriber (the recorder, `ros2 topic echo`, the tests) sees ordinary JointState
   or a message object, with the same rejections as `ros_io.read_joint_state`; bytes laid out
   as the encoder writes them are read at fixed offsets (~3 µs).
 * `writer(names, field)` / `reader(names, field)` / `raw()`: what the nodes use.
+* `encode_clock(stamp_ns)` / `clock_writer()`: the plant's /clock as CDR bytes (~1 µs
+  against ~10 µs for a Clock message object).
 * `read_clock(msg)` → the stamp of a rosgraph_msgs/Clock (raw bytes or message) in ns,
   rejecting a malformed stamp (the estimator and controller follow the plant's /clock).
 
@@ -31,7 +33,7 @@ import struct
 import numpy as np
 
 from mems_control.ros_io import (InputRejected, NS_PER_S, checked_stamp_ns, joint_state,
-                                 values_by_name)
+                                 ns_to_stamp, values_by_name)
 
 _CDR_LE = b'\x00\x01\x00\x00'
 _U32 = struct.Struct('<I')
@@ -204,6 +206,11 @@ class JointStateReader:
                 read_joint_state(msg, self.names, self.field))
 
 
+def encode_clock(stamp_ns):
+    """CDR bytes of the rosgraph_msgs/Clock stamped `stamp_ns` (12 bytes)."""
+    return _CDR_LE + _STAMP.pack(*divmod(int(stamp_ns), NS_PER_S))
+
+
 def read_clock(msg):
     """Stamp in ns of a rosgraph_msgs/Clock, raw CDR bytes (12: encapsulation, int32 sec,
     uint32 nanosec) or a message object; InputRejected('malformed') for a stamp before 0 or
@@ -256,6 +263,8 @@ def self_test():
         clock = Clock(clock=Time(sec=1234, nanosec=567_891_011))
         if read_clock(serialize_message(clock)) != stamp:
             return False
+        if deserialize_message(encode_clock(stamp), Clock) != clock:
+            return False
         return True
     except Exception:  # any surprise: message objects, as before
         return False
@@ -283,6 +292,15 @@ def writer(names, field='position'):
             return encode(stamp_ns, values.tolist() if hasattr(values, 'tolist') else values)
         return write
     return lambda stamp_ns, values: joint_state(names, stamp_ns, **{field: values})
+
+
+def clock_writer():
+    """f(stamp_ns) → what the plant publishes on /clock: `encode_clock` bytes when
+    `enabled()`, else a Clock message."""
+    if enabled():
+        return encode_clock
+    from rosgraph_msgs.msg import Clock
+    return lambda stamp_ns: Clock(clock=ns_to_stamp(stamp_ns))
 
 
 def reader(names, field='position'):

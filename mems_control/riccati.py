@@ -419,7 +419,8 @@ def _bisect(pred, lo, hi, rel_tol):
     return lo, hi, k
 
 
-def rho_min(A, B, Q, r, L=None, rho_hi=1e3, rel_tol=1e-3, tol=1e-9, rho_floor=None) -> RhoMin:
+def rho_min(A, B, Q, r, L=None, rho_hi=1e3, rel_tol=1e-3, tol=1e-9, rho_floor=None,
+            fast=False, pace=None) -> RhoMin:
     """Smallest rho for which (6.111) has a PSD stabilizing solution.
 
     Bisection on the full criterion ``solve_hinf_care(...).ok``.  Feasibility
@@ -427,20 +428,46 @@ def rho_min(A, B, Q, r, L=None, rho_hi=1e3, rel_tol=1e-3, tol=1e-9, rho_floor=No
     stabilizing solution P(rho) is non-increasing where it exists), so the
     feasible set is an interval [rho_min, inf).  The (6.80)-only bound is
     bisected in [., rho_min] and reported as ``hamiltonian_rho_min``.
+
+    ``fast``: the bisection asks a `PerTickRiccatiSolver` (warm-started from
+    the last feasible rho, no fallback; its ``ok`` is verified by the same
+    criterion) and only the final bracket goes to ``solve_hinf_care``: its hi
+    must be feasible and its lo infeasible there, else (or when rho_hi looks
+    infeasible) the result is the plain bisection's.  Either way the bracket
+    satisfies hi/lo <= 1 + rel_tol on the full criterion.
+
+    ``pace``: called before each evaluation (the controller node's worker waits
+    there for the gap after a tick).
     """
     A, B, Q, r, _, L = _validate(A, B, Q, r, 1.0, L)
     evals = [0]
 
-    def full(rho):
+    def count():
         evals[0] += 1
+        if pace is not None:
+            pace()
+
+    def full(rho):
+        count()
         return solve_hinf_care(A, B, Q, r, rho, L, tol=tol).ok
 
     def ham(rho):
-        evals[0] += 1
+        count()
         return hamiltonian_test(A, B, Q, r, rho, L).ok
 
+    solver = PerTickRiccatiSolver(tol=tol, fallback=False, trust_fast_infeasible=True,
+                                  extrapolate=False) if fast else None
+
+    def per_tick(rho):
+        count()
+        return solver.solve(A, B, Q, r, rho, L).ok
+
+    pred = per_tick if fast else full
+
     rho_hi = float(rho_hi)
-    if not full(rho_hi):
+    if not pred(rho_hi):
+        if fast:
+            return rho_min(A, B, Q, r, L, rho_hi, rel_tol, tol, rho_floor, pace=pace)
         msg = "infeasible at rho_hi"
         if not full(math.inf):
             msg = ("infeasible even for rho = inf (LQR): (A, B) not stabilizable or "
@@ -449,12 +476,14 @@ def rho_min(A, B, Q, r, L=None, rho_hi=1e3, rel_tol=1e-3, tol=1e-9, rho_floor=No
     floor = float(rho_floor) if rho_floor is not None else rho_hi * 1e-12
     hi = rho_hi
     lo = hi / 2.0
-    while full(lo):
+    while pred(lo):
         hi = lo
         if lo <= floor:
             return RhoMin(0.0, 0.0, (0.0, hi), True, evals[0], f"feasible down to rho_floor={floor:.3g}")
         lo = lo / 2.0
-    lo, hi, _ = _bisect(full, lo, hi, rel_tol)
+    lo, hi, _ = _bisect(pred, lo, hi, rel_tol)
+    if fast and not (full(hi) and not full(lo)):
+        return rho_min(A, B, Q, r, L, rho_hi, rel_tol, tol, rho_floor, pace=pace)
     # Hamiltonian-only bound, bracketed below the full bound
     h_hi = hi
     h_lo = h_hi / 2.0

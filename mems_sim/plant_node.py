@@ -20,6 +20,7 @@ import resource
 import time
 
 import numpy as np
+from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
@@ -29,7 +30,7 @@ from mems_control.nodes.base import (ERROR, OK, WARN, LoopNode, loop_io_specs, m
                                       model_param_specs)
 from mems_control.nodes.runtime import main_for
 from mems_control.params import Param
-from mems_control.ros_io import InputRejected, ns_to_stamp
+from mems_control.ros_io import InputRejected
 from mems_sim.models import MODELS
 from mems_sim.simulator import PlantSimulator
 
@@ -93,6 +94,7 @@ class PlantNode(LoopNode):
         # CDR bytes in and out on the loop topics (fast_io): no Python message objects
         self._write_meas = fast_io.writer(self.sim.measured)
         self._write_true = fast_io.writer(self.sim.model.state_names)
+        self._write_clock = fast_io.clock_writer()
         self._read_cmd = fast_io.reader(COMMAND_NAMES, 'effort')
         self.u = 0.0                  # held command
         self.waiting_ns = None        # lockstep: stamp whose answer we wait for
@@ -102,6 +104,7 @@ class PlantNode(LoopNode):
         self.holding = False
         self.started = False
         self.finish_reason = None
+        self.finished_future = Future()   # its result: the finish reason
         self._start_at = None
         self.lockstep = v['mode'] == 'lockstep'
         self._wait_timer = None
@@ -187,7 +190,7 @@ class PlantNode(LoopNode):
             if len(sent) > 64:
                 del sent[next(iter(sent))]
         self.pub_true.publish(self._write_true(t_ns, sim.x))
-        self.pub_clock.publish(Clock(clock=ns_to_stamp(t_ns)))
+        self.pub_clock.publish(self._write_clock(t_ns))
         if self.lockstep:
             self.waiting_ns = t_ns
             self._wait_timer.reset()
@@ -224,6 +227,8 @@ class PlantNode(LoopNode):
     def _finish(self, reason):
         self.finish_reason = reason
         self.finished = True
+        if not self.finished_future.done():
+            self.finished_future.set_result(reason)
         if self._wait_timer is not None:
             self._wait_timer.cancel()
         if self._tick_timer is not None:

@@ -35,7 +35,7 @@ def test_mems_bench_quick_writes_the_table_and_valid_json(tmp_path):
     assert res['kf_step']['max_abs_difference_fast_vs_generic'] == 0.0
     assert res['controller_tick']['pertick']['median_us'] > 0
     ls = res['lockstep']
-    for key in ('core_fast', 'core_generic', 'ros_full', 'ros_trivial'):
+    for key in ('core_fast', 'core_generic', 'ros_full', 'ros_trivial', 'ros_full_spin_once'):
         assert ls[key]['steps_per_s'] > 0 and ls[key]['steps'] > 0, key
     (rt,) = res['realtime']
     assert rt['ticks'] > 0 and rt['achieved_rate_hz'] > 0

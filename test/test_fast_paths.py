@@ -11,7 +11,7 @@ import ros_env  # noqa: F401  (isolation before rclpy starts)
 import mems_sim.integrate as integ
 from mems_control import fast_io
 from mems_control.latency import LatencyStats
-from mems_control.ros_io import InputRejected, joint_state, read_joint_state
+from mems_control.ros_io import InputRejected, joint_state, ns_to_stamp, read_joint_state
 from mems_control.setpoints import FlatSetpoint, Reference
 from mems_sim.integrate import integrate_period, rk4_integrate
 from mems_sim.models import make_model
@@ -206,6 +206,26 @@ def test_writer_falls_back_to_message_objects_when_disabled(monkeypatch):
     assert fast_io.raw() is False
     monkeypatch.setattr(fast_io, '_ENABLED', True)
     assert isinstance(fast_io.writer(('x1', 'x3'))(10, np.array([1.0, 2.0])), bytes)
+
+
+@pytest.mark.parametrize('stamp', [0, 999_999_999, 1_000_000_000, 98_765_432_123_456,
+                                   (2 ** 31 - 1) * 10 ** 9 + 999_999_999])
+def test_clock_bytes_are_the_standard_clock_message(stamp):
+    from rclpy.serialization import deserialize_message, serialize_message
+    from rosgraph_msgs.msg import Clock
+    ref = Clock(clock=ns_to_stamp(stamp))
+    raw = fast_io.encode_clock(stamp)
+    assert raw == serialize_message(ref)
+    assert deserialize_message(raw, Clock) == ref and fast_io.read_clock(raw) == stamp
+
+
+def test_clock_writer_falls_back_to_message_objects_when_disabled(monkeypatch):
+    from rosgraph_msgs.msg import Clock
+    monkeypatch.setattr(fast_io, '_ENABLED', False)
+    msg = fast_io.clock_writer()(1_500_000_000)
+    assert isinstance(msg, Clock) and (msg.clock.sec, msg.clock.nanosec) == (1, 500_000_000)
+    monkeypatch.setattr(fast_io, '_ENABLED', True)
+    assert fast_io.clock_writer()(1_500_000_000) == fast_io.encode_clock(1_500_000_000)
 
 
 # ----------------------------------------------------------------------------- latency

@@ -345,13 +345,16 @@ def test_controller_killed_plant_holds_estimator_continues_then_recovers(loop):
     kill_wall = loop.kill('controller')
     loop.spin_for(0.3)
     last_cmd = max(lis.commands, key=lambda c: c.t_ns)
-    recent = {c.value for c in lis.commands[-3:]}
+    recent = [c.value for c in lis.commands[-5:]]
     loop.spin_until(lambda: any(flag(d, 'holding') for d in lis.diags('plant', kill_wall)),
                     30.0, 'holding in the plant diagnostics')
     holding = next(d for d in lis.diags('plant', kill_wall) if flag(d, 'holding'))
     assert holding.level == DiagnosticStatus.WARN and holding.message.startswith('holding')
-    # the plant applies the last valid command it received
-    assert float(holding.values['u']) in recent, (holding.values['u'], recent)
+    # the plant holds the last valid command it received (exactly: test_plant_node); the
+    # kill can fall between the controller's delivery to the plant and to the listener, so
+    # here: one of the listener's last commands or within a tick's change of the newest
+    held = float(holding.values['u'])
+    assert held in recent or abs(held - recent[-1]) <= 0.5, (held, recent)
     loop.spin_for(max(0.0, OUTAGE - (time.monotonic() - kill_wall)))
     # the estimator kept estimating from the measurements (the held command as input) while
     # no controller ran

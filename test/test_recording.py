@@ -82,7 +82,10 @@ def test_bag_opens_with_rosbags_and_mcap_with_the_published_counts(recorded):
     assert {k: t['message_count'] for k, t in topics.items()} == published
     qos = topics['/measurement']['topic_metadata']['offered_qos_profiles']
     assert qos and qos[0]['reliability'] == 'reliable' and qos[0]['durability'] == 'volatile'
-    assert len(topics['/diagnostics']['topic_metadata']['offered_qos_profiles']) == 3
+    # one profile per /diagnostics publisher the graph lists: the three loop nodes (and, for
+    # a moment, any participant of an earlier test in this process that discovery still
+    # lists: seen as 6 in long runs)
+    assert len(topics['/diagnostics']['topic_metadata']['offered_qos_profiles']) >= 3
     assert topics['/clock']['topic_metadata']['type'] == 'rosgraph_msgs/msg/Clock'
 
     counts, msgs = _read_all(bag)

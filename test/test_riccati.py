@@ -274,6 +274,70 @@ def test_rho_min_infeasible():
     assert res.rho_min == math.inf and not res.feasible_at_hi
 
 
+def test_fast_rho_min_equals_the_scipy_bisection():
+    """fast=True (bisection on the per-tick solver, final bracket checked with scipy) gives
+    the plain bisection's bound to its tolerance on random 4x4 cases and on the MEMS model's
+    Jacobians, with a bracket that scipy confirms (lo infeasible, hi feasible)."""
+    from mems_sim.models import make_model
+    rng = np.random.default_rng(11)
+    cases = [random_case(rng) for _ in range(6)]
+    model = make_model('vdp_duffing')
+    B = model.input_matrix(0.0) / model.input_gain(0.0)
+    cases += [(model.jacobian(0.8 * rng.standard_normal(4)), B, np.eye(4), 0.01)
+              for _ in range(6)]
+    for A, B, Q, r in cases:
+        ref = rho_min(A, B, Q, r, rel_tol=1e-3)
+        fast = rho_min(A, B, Q, r, rel_tol=1e-3, fast=True)
+        assert fast.feasible_at_hi == ref.feasible_at_hi
+        assert fast.rho_min == pytest.approx(ref.rho_min, rel=1e-3)
+        assert fast.hamiltonian_rho_min == pytest.approx(ref.hamiltonian_rho_min, rel=1e-3)
+        lo, hi = fast.bracket
+        assert hi / lo <= 1 + 1e-3 + 1e-12 and hi == fast.rho_min
+        assert solve_hinf_care(A, B, Q, r, hi).ok and not solve_hinf_care(A, B, Q, r, lo).ok
+
+
+@pytest.mark.parametrize('wrong_factor', [0.5, 2.0, math.inf])
+def test_fast_rho_min_falls_back_when_scipy_refutes_the_fast_bracket(monkeypatch,
+                                                                     wrong_factor):
+    """A per-tick solver that misplaces the bound (too low, too high, never feasible): the
+    final scipy check refutes its bracket and the result is the plain bisection's."""
+    import types
+
+    import mems_control.riccati as riccati
+    A, B, Q, r = random_case(np.random.default_rng(5))
+    ref = rho_min(A, B, Q, r)
+    wrong = wrong_factor * ref.rho_min
+
+    class Misplaced:
+        def __init__(self, **kwargs):
+            pass
+
+        def solve(self, A, B, Q, r, rho, L=None):
+            return types.SimpleNamespace(ok=rho > wrong)
+    monkeypatch.setattr(riccati, 'PerTickRiccatiSolver', Misplaced)
+    fast = rho_min(A, B, Q, r, fast=True)
+    assert (fast.rho_min, fast.hamiltonian_rho_min, fast.bracket) == (
+        ref.rho_min, ref.hamiltonian_rho_min, ref.bracket)
+
+
+def test_rho_min_pace_is_called_before_every_evaluation():
+    A, B, Q, r = random_case(np.random.default_rng(7))
+    calls = []
+    paced = rho_min(A, B, Q, r, fast=True, pace=lambda: calls.append(1))
+    plain = rho_min(A, B, Q, r, fast=True)
+    assert len(calls) == paced.evaluations == plain.evaluations > 10
+    assert (paced.rho_min, paced.bracket) == (plain.rho_min, plain.bracket)
+
+
+def test_fast_rho_min_infeasible_and_scalar_cases_match_the_reference():
+    infeasible = rho_min(np.diag([1.0, -1.0]), [0.0, 1.0], np.eye(2), 0.5, fast=True)
+    assert infeasible.rho_min == math.inf and not infeasible.feasible_at_hi
+    for a in (1.0, -1.0):
+        ref = rho_min([[a]], [1.0], [[1.0]], 0.5, rel_tol=1e-4)
+        fast = rho_min([[a]], [1.0], [[1.0]], 0.5, rel_tol=1e-4, fast=True)
+        assert fast.rho_min == pytest.approx(ref.rho_min, rel=1e-4)
+
+
 # --------------------------------------------------------------------------
 # per-tick solver
 # --------------------------------------------------------------------------

@@ -86,8 +86,8 @@ class Progress:
 class LoopSession:
     """Plant, estimator, controller and a collector in one process on one executor.
 
-    `with LoopSession(params) as s: s.start(); s.spin_until(lambda: s.plant.finished)`;
-    tests drive it step by step (and call the nodes' parameter services in between).
+    `with LoopSession(params) as s: s.start(); s.run_until_finished(wall_limit)`; tests
+    drive it step by step with `spin_until` (and call the parameter services in between).
     """
 
     def __init__(self, params, params_path, executor='events', extra_nodes=(), bag_path=None,
@@ -145,15 +145,42 @@ class LoopSession:
         if self.context.ok():
             rclpy.shutdown(context=self.context)
 
-    def spin_until(self, done, wall_limit, on_spin=None):
-        """Spin until `done()`; RuntimeError after `wall_limit` seconds."""
+    def spin_until(self, done, wall_limit):
+        """Spin event by event until `done()`; RuntimeError after `wall_limit` seconds."""
         t0 = time.monotonic()
         while not done():
             self.executor.spin_once(timeout_sec=0.05)
-            if on_spin:
-                on_spin()
             if time.monotonic() - t0 > wall_limit:
                 raise RuntimeError(f'run exceeded {wall_limit:.0f} s of wall time')
+
+    def run_until_finished(self, wall_limit, stop=None, on_progress=None, period=0.1):
+        """Spin until the plant has finished (or `stop.set`); RuntimeError after `wall_limit`
+        seconds. The executor dispatches in its own loop (`spin_until_future_complete`), no
+        Python call per event as in `spin_until`; the plant's `finished_future` ends it, and a
+        timer every `period` s calls `on_progress` and checks `stop` and the wall limit (the
+        EventsExecutor does not return at its timeout while events keep coming)."""
+        from rclpy.task import Future
+        done = Future()
+        t0 = time.monotonic()
+        over = []
+
+        def watch():
+            if on_progress:
+                on_progress()
+            if time.monotonic() - t0 > wall_limit:
+                over.append(True)
+            if (over or (stop is not None and stop.set)) and not done.done():
+                done.set_result(True)
+        self.plant.finished_future.add_done_callback(
+            lambda _: done.done() or done.set_result(True))
+        timer = self.collector.create_timer(period, watch)
+        try:
+            while not done.done():
+                self.executor.spin_until_future_complete(done, timeout_sec=period)
+        finally:
+            self.collector.destroy_timer(timer)
+        if over:
+            raise RuntimeError(f'run exceeded {wall_limit:.0f} s of wall time')
 
     def start(self):
         """Wait for every loop topic to connect, then let the plant publish sample 0."""
@@ -234,9 +261,8 @@ def run_closed_loop(params, out_dir=None, executor='events', timeout=None, quiet
             duration = session.plant.params.values['duration']
             progress = Progress(0 if quiet else duration)
             t0 = time.monotonic()
-            session.spin_until(lambda: session.plant.finished or stop.set,
-                               timeout or max(60.0, 20.0 * duration),
-                               lambda: progress.update(session.plant.sim.t))
+            session.run_until_finished(timeout or max(60.0, 20.0 * duration), stop,
+                                       lambda: progress.update(session.plant.sim.t))
             wall = time.monotonic() - t0
             session.drain()
             progress.close()

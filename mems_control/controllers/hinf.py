@@ -97,17 +97,20 @@ class HInfController:
     def effective_rho(self):
         return math.inf if self.method == 'lqr' else self.rho
 
-    def rho_min(self, x_hat=None, Q=None, r=None):
+    def rho_min(self, x_hat=None, Q=None, r=None, pace=None):
         """ρ_min at an operating point (default: the last tick's estimate), by bisection.
 
         B is taken at the carrier's peak (|cos ντ| = 1): between the zeros of the carrier that
-        is the bound a ρ must clear to be feasible at all.
+        is the bound a ρ must clear to be feasible at all. Bisected with the per-tick solver,
+        the final bracket verified with scipy (`riccati.rho_min(..., fast=True)`); `pace` is
+        called before each solve.
         """
         if x_hat is None:
             x_hat = self.last_x if self.last_x is not None else np.zeros(self.model.n)
         A = self.model.jacobian(x_hat)
         B = self.model.input_matrix(0.0) / self.model.input_gain(0.0)
-        return rho_min(A, B, self.Q if Q is None else Q, self.r if r is None else r)
+        return rho_min(A, B, self.Q if Q is None else Q, self.r if r is None else r,
+                       fast=True, pace=pace)
 
     def compute(self, t, x_hat):
         """Command u at time t from the estimate x̂ (6.112), saturated."""

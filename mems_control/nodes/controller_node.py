@@ -44,6 +44,7 @@ from mems_control.ros_io import InputRejected
 from mems_control.setpoints import REFERENCE_KINDS, FlatSetpoint, Reference
 from mems_sim.models import MODELS
 
+PACE_WAIT = 0.05   # s: the ρ_min worker's longest wait for a tick
 REFERENCE_FIELDS = ('kind', 'offset', 'amplitudes', 'frequencies', 'phases', 'levels',
                     'step_times', 'transition')
 
@@ -141,6 +142,7 @@ class ControllerNode(LoopNode):
         self.safe_entries = 0
         self.superseded_estimates = 0
         self._u_law = 0.0             # the last command computed from an estimate
+        self._tick_gap = None         # set after each command (the ρ_min worker's pace)
         self.pub_cmd = self.create_publisher(JointState, 'voltage_command', self.qos)
         self.pub_sp = self.create_publisher(JointState, 'setpoint', self.qos)
         # CDR bytes in and out on the loop topics (fast_io): no Python message objects
@@ -211,6 +213,8 @@ class ControllerNode(LoopNode):
             self.pub_cmd.publish(self._write_cmd(t_ns, (u,)))
             self.tick_time = time.perf_counter() - t0
             self.pub_sp.publish(self._write_sp(t_ns, self.ctrl.last_setpoint))
+            if self._tick_gap is not None:      # a ρ_min worker waits for this gap
+                self._tick_gap.set()
         if self.safe:
             self._set_safe(False)
 
@@ -259,9 +263,11 @@ class ControllerNode(LoopNode):
             self._set_safe(False)
 
     def _update_rho_min(self):
-        """Hand a ρ_min bisection (~30 verified scipy solves, ~40 ms) at the last operating
-        point to a worker thread, so that it never holds up a tick; the result lands in the
-        diagnostics when done. (A ρ change is still checked synchronously in `_apply`.)"""
+        """Hand a ρ_min bisection (~30 per-tick solves and Hamiltonian tests, the final bracket
+        by scipy: ~10 ms, 1/3 of the plain scipy bisection) at the last operating point to a
+        worker thread, which runs one solve per tick, in the gap after the command
+        (`_pace`), so that it does not hold the GIL while a tick is due; the result lands in
+        the diagnostics when done. (A ρ change is still checked synchronously in `_apply`.)"""
         ctrl = self.ctrl
         if ctrl.last_x is None:
             return
@@ -271,6 +277,7 @@ class ControllerNode(LoopNode):
             if sys.getswitchinterval() > 5e-4:
                 sys.setswitchinterval(5e-4)
             self._rho_jobs = queue.Queue(maxsize=1)
+            self._tick_gap = threading.Event()
             worker = self._rho_worker = threading.Thread(target=self._rho_min_worker,
                                                          name='rho_min', daemon=True)
             worker.start()
@@ -279,12 +286,18 @@ class ControllerNode(LoopNode):
         except queue.Full:            # the last one is still running: skip this period
             pass
 
+    def _pace(self):
+        """The worker's wait before each solve: until the next command has gone out (at most
+        PACE_WAIT s, so that a paused loop does not stall it)."""
+        self._tick_gap.clear()
+        self._tick_gap.wait(PACE_WAIT)
+
     def _rho_min_worker(self):
         """One long-lived thread (no thread per evaluation: no allocator churn)."""
         while True:
             ctrl, x, Q, r = self._rho_jobs.get()
             try:
-                bound = ctrl.rho_min(x, Q, r)
+                bound = ctrl.rho_min(x, Q, r, pace=self._pace)
                 self.rho_min_value = bound.rho_min
                 self.hamiltonian_rho_min = bound.hamiltonian_rho_min
             except Exception as exc:  # never let the worker die silently
