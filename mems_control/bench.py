@@ -602,16 +602,16 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
         for p in procs.values():
             if p.poll() is None:
                 p.send_signal(signal.SIGINT)
-        for p in procs.values():
+        errors = {}
+        for name, p in procs.items():
             try:
-                p.communicate(timeout=15)
+                errors[name] = p.communicate(timeout=15)[1]
             except subprocess.TimeoutExpired:
                 p.kill()
-                p.communicate()
+                errors[name] = p.communicate()[1]
     if plant_rc != 0 or not os.path.exists(stats_path):
-        err = procs['plant'].stderr.read() if procs['plant'].stderr else ''
         raise RuntimeError(f'realtime run at {rate} Hz failed (plant exit {plant_rc}): '
-                           f'{(err or "")[-500:]}')
+                           f'{(errors.get("plant") or "")[-500:]}')
     with open(stats_path, encoding='utf-8') as fh:
         stats = json.load(fh)
     os.unlink(stats_path)

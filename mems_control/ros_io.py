@@ -1,6 +1,7 @@
 """JointState ↔ numpy, stamps, validation of incoming messages, diagnostics (DESIGN.md §5)."""
 import collections
 import math
+import time
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -75,11 +76,37 @@ def values_by_name(msg_names, values, names, field='position'):
     return arr
 
 
+class ThrottledLog:
+    """`log(level, key, message, period)` (level 'error', 'warning' or 'info'): rclpy's logger
+    at most once per `period` s per key,
+    the throttle checked first. rclpy's own throttle runs after it has looked up the caller's
+    frame (inspect over every loaded module: ~3 ms a call here, ~60 ms the first time with
+    numba loaded), a stall of several ticks at 1 kHz even for a suppressed message."""
+
+    def __init__(self, logger):
+        self.logger = logger
+        self._next = {}
+
+    def __call__(self, level, key, message, period=2.0):
+        now = time.monotonic()
+        if now < self._next.get(key, -math.inf):
+            return False
+        self._next[key] = now + period
+        # one call site per severity: rclpy refuses a site whose severity changes
+        if level == 'error':
+            self.logger.error(message)
+        elif level == 'warning':
+            self.logger.warning(message)
+        else:
+            self.logger.info(message)
+        return True
+
+
 class RejectionLog:
     """Counts rejected inputs per reason and logs them, throttled."""
 
     def __init__(self, logger, throttle_s=2.0):
-        self.logger = logger
+        self.log = ThrottledLog(logger)
         self.throttle_s = throttle_s
         self.counts = collections.Counter()
 
@@ -89,8 +116,8 @@ class RejectionLog:
 
     def reject(self, topic, exc):
         self.counts[exc.reason] += 1
-        self.logger.warning(f'rejected {topic} message ({exc}); {self.total} rejected so far',
-                            throttle_duration_sec=self.throttle_s)
+        self.log('warning', 'rejected', f'rejected {topic} message ({exc}); {self.total} '
+                 'rejected so far', self.throttle_s)
 
 
 def loop_qos(reliable=True, depth=10):

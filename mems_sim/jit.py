@@ -1,11 +1,12 @@
 """Optional numba compilation of the numeric kernels (issue #7), with the plain path kept.
 
 `kernel(*signatures)` compiles a function ahead of its first call with
-``numba.njit(signatures, cache=True)`` when numba imports and the environment variable
+``numba.njit(signatures, cache=True, nogil=True)`` when numba imports and the environment variable
 ``MEMS_NUMBA`` is not ``0``; otherwise the function is returned as it is. Either way the
 plain Python function is ``kernel.py_func``. The machine code is cached beside the module
 (``__pycache__``, or ``NUMBA_CACHE_DIR``, or the user's cache when the install is
-read-only), so a process start loads it instead of compiling.
+read-only), so a process start loads it instead of compiling. `nogil`: the kernels touch no
+Python object, so a thread running one (the controller's ρ_min worker) lets a tick go on.
 
 `ENABLED` says whether the callers use the compiled kernels now; benchmarks and tests set it
 to False for the reference path (`reference_path()`). The callers read it at each call.
@@ -41,8 +42,8 @@ def kernel(*signatures):
             fn.py_func = fn
             return fn
         if signatures:
-            return _numba.njit(list(signatures), cache=True)(fn)
-        return _numba.njit(cache=True)(fn)
+            return _numba.njit(list(signatures), cache=True, nogil=True)(fn)
+        return _numba.njit(cache=True, nogil=True)(fn)
     return wrap
 
 

@@ -121,6 +121,7 @@ class PlantNode(LoopNode):
         self.create_timer(v['diagnostics_period'], self.publish_diagnostics)
         if v['autostart']:
             self._start_timer = self.create_timer(0.02, self._try_autostart)
+        self.announce_ready(f'{self.model_name}, {v["mode"]}')
 
     # -- parameters -------------------------------------------------------------------------
     def _apply(self, v):
@@ -218,10 +219,10 @@ class PlantNode(LoopNode):
             return
         self.holding = holding
         if holding:
-            self.get_logger().warning(f'holding u={self.u:g}: no command for '
-                                      f'{self.sim.k - self.command_k} samples')
+            self.log_throttled('warning', 'holding', f'holding u={self.u:g}: no command for '
+                               f'{self.sim.k - self.command_k} samples', 1.0)
         else:
-            self.get_logger().info('commands resumed')
+            self.log_throttled('info', 'resumed', 'commands resumed', 1.0)
         self.publish_diagnostics()
 
     def _finish(self, reason):
@@ -270,10 +271,9 @@ class PlantNode(LoopNode):
             self._wait_timer.cancel()
             return
         self.misses += 1
-        self.get_logger().warning(f'no command for sample t={self.sim.t:.4f} within '
-                                  f'{self.params.values["lockstep_timeout"]} s: holding '
-                                  f'u={self.u:g} ({self.misses} misses)',
-                                  throttle_duration_sec=2.0)
+        self.log_throttled('warning', 'timeout', f'no command for sample t={self.sim.t:.4f} '
+                           f'within {self.params.values["lockstep_timeout"]} s: holding '
+                           f'u={self.u:g} ({self.misses} misses)')
         self.waiting_ns = None
         self._wait_timer.cancel()
         self._advance()

@@ -240,3 +240,30 @@ def test_latency_stats_percentiles_and_constant_memory():
     assert s['max_us'] == 5_000_000 / 1000 and st.percentile_us(100) == 5000.0
     assert st.bins.nbytes == size
     assert LatencyStats().summary()['p50_us'] is None
+
+
+def test_throttled_log_checks_its_throttle_before_rclpy():
+    """ThrottledLog: at most one message per key and period reaches the logger (a suppressed
+    one never calls it: rclpy looks up the caller's frame first, ms with numba loaded); the
+    three severities through one object are three call sites, which rclpy requires."""
+    import rclpy.logging
+
+    from mems_control.ros_io import ThrottledLog
+
+    class Recorder:
+        def __init__(self):
+            self.calls = []
+
+        def __getattr__(self, level):
+            return lambda message: self.calls.append((level, message))
+
+    rec = Recorder()
+    log = ThrottledLog(rec)
+    sent = [log('warning', 'a', f'a{i}', period=60.0) for i in range(5)]
+    assert sent == [True, False, False, False, False]
+    assert log('error', 'b', 'b0', period=60.0) and log('info', 'c', 'c0', period=0.0)
+    assert log('info', 'c', 'c1', period=0.0)
+    assert rec.calls == [('warning', 'a0'), ('error', 'b0'), ('info', 'c0'), ('info', 'c1')]
+    real = ThrottledLog(rclpy.logging.get_logger('throttled_log_test'))
+    for i, level in enumerate(('warning', 'info', 'error', 'info', 'warning')):
+        assert real(level, f'k{i}', f'{level} {i}', period=60.0)

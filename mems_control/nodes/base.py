@@ -17,6 +17,7 @@ import dataclasses
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
 from mems_control import fast_io
@@ -73,6 +74,7 @@ class LoopNode(Node):
             raise ConfigError(f'unknown model {model_name!r}: expected one of {sorted(MODELS)}')
         self.model_name = model_name
         self.rejections = RejectionLog(self.get_logger())
+        self.log_throttled = self.rejections.log     # one throttle per node (ThrottledLog)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.last_stamp_ns = -1
         self.finished = False
@@ -82,6 +84,14 @@ class LoopNode(Node):
         self._increments = collections.deque(maxlen=PERIOD_WINDOW)
         self._follows_clock = False
         self._kept_stale = None       # (stamp_ns, sample) of the last stale sample
+
+    def announce_ready(self, detail):
+        """The node's start-up line, once it is built; it also pays two first-use costs before
+        the loop runs rather than inside a tick: rclpy's first log call (~60 ms with numba
+        loaded: inspect's module cache) and the first DiagnosticArray conversion (~35 ms)."""
+        serialize_message(DiagnosticArray(status=[diagnostic_status(
+            'warm-up', self.model_name, {'x': 0.0})]))
+        self.get_logger().info(f'{self.component} ready: {detail}')
 
     def override(self, name, default):
         """A value given in the parameter file (before it is declared)."""

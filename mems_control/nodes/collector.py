@@ -8,7 +8,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from mems_control import fast_io
-from mems_control.ros_io import InputRejected, loop_qos
+from mems_control.ros_io import InputRejected, ThrottledLog, loop_qos
 
 
 class RunCollector(Node):
@@ -23,6 +23,7 @@ class RunCollector(Node):
         self.data = {'true_state': {}, 'state_estimate': {}, 'setpoint': {},
                      'voltage_command': {}}
         self.rejected = {topic: 0 for topic in self.data}
+        self._log = ThrottledLog(self.get_logger())
         qos = loop_qos(reliable, depth=1000)
         for topic in ('true_state', 'state_estimate', 'setpoint'):
             names = self.estimate_names if topic == 'state_estimate' else self.state_names
@@ -41,7 +42,7 @@ class RunCollector(Node):
                 stamp, values = read(msg)
             except InputRejected as exc:   # a stray bad message on a loop topic: not a row
                 self.rejected[topic] += 1
-                self.get_logger().warning(f'{topic}: ignored {exc}', throttle_duration_sec=2.0)
+                self._log('warning', topic, f'{topic}: ignored {exc}')
                 return
             store[stamp] = values[:len(self.state_names)]
         return keep

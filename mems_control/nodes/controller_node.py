@@ -24,12 +24,14 @@ value that cannot work is refused with the reason, e.g. ρ below ρ_min at the c
 operating point (computed by bisection at that moment, and every `rho_min_period` seconds
 off the hot path for /diagnostics).
 """
+import copy
 import math
 import queue
 import sys
 import threading
 import time
 
+import numpy as np
 from sensor_msgs.msg import JointState
 
 from mems_control.controllers.command_guard import SAFE_MODES, safe_value
@@ -155,6 +157,9 @@ class ControllerNode(LoopNode):
         if not self.adaptive and v['rho_min_period'] > 0:
             self.create_timer(v['rho_min_period'], self._update_rho_min)
         self.create_timer(v['diagnostics_period'], self.publish_diagnostics)
+        if not self.adaptive:     # the first tick's cold paths (Schur start, LAPACK), on a copy
+            copy.deepcopy(self.ctrl).compute(0.0, np.zeros(len(self.state_names)))
+        self.announce_ready(f'{self.method} on state_estimate -> voltage_command')
 
     def _apply(self, v):
         if self.adaptive:
@@ -240,13 +245,14 @@ class ControllerNode(LoopNode):
             self._set_safe(True)
 
     def _set_safe(self, safe):
-        """Enter or leave the safe state: a log line and /diagnostics at once."""
+        """Enter or leave the safe state: /diagnostics at once, a log line (at most one a
+        second each way)."""
         self.safe = safe
         if safe:
             self.safe_entries += 1
-            self.get_logger().warning(self._safe_message())
+            self.log_throttled('warning', 'safe', self._safe_message(), 1.0)
         else:
-            self.get_logger().info('estimates resumed: safe state left')
+            self.log_throttled('info', 'unsafe', 'estimates resumed: safe state left', 1.0)
         self.publish_diagnostics()
 
     def _safe_message(self):
@@ -301,8 +307,8 @@ class ControllerNode(LoopNode):
                 self.rho_min_value = bound.rho_min
                 self.hamiltonian_rho_min = bound.hamiltonian_rho_min
             except Exception as exc:  # never let the worker die silently
-                self.get_logger().warning(f'rho_min evaluation failed: {exc}',
-                                          throttle_duration_sec=10.0)
+                self.log_throttled('warning', 'rho_min', f'rho_min evaluation failed: {exc}',
+                                   10.0)
 
     def diagnostic_values(self):
         values = dict(self.ctrl.diagnostics())

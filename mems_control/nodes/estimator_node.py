@@ -28,6 +28,7 @@ a duplicate. A /clock that goes back (a restarted plant) resets the estimator to
 prior and drops what is pending (`base.LoopNode`).
 """
 import collections
+import copy
 import time
 
 import numpy as np
@@ -156,6 +157,11 @@ class EstimatorNode(LoopNode):
             self._loss_timer = self.create_timer(v['loss_wait'], self._resolve_loss)
             self._loss_timer.cancel()
         self.create_timer(v['diagnostics_period'], self.publish_diagnostics)
+        if self.method in FILTERS:   # the first steps' cold paths (both updates), on a copy
+            twin, y0 = copy.deepcopy(self.est), np.zeros(len(self.measured))
+            twin.step(0.0, y0, 0.0)
+            twin.step(v['dt'], y0, 0.0)
+        self.announce_ready(f'{self.method} on measurement -> state_estimate')
 
     # -- parameters -------------------------------------------------------------------------
     def _apply(self, v):
@@ -300,8 +306,8 @@ class EstimatorNode(LoopNode):
             x_hat = self.est.step(t_ns * 1e-9, y, u_prev)
         except (ValueError, np.linalg.LinAlgError) as exc:
             self.failures += 1
-            self.get_logger().error(f'estimator step failed at t={t_ns * 1e-9:.4f}: {exc}',
-                                    throttle_duration_sec=2.0)
+            self.log_throttled('error', 'step', f'estimator step failed at '
+                               f't={t_ns * 1e-9:.4f}: {exc}')
             return
         self.step_time = time.perf_counter() - t0
         self.prev_ns = t_ns
@@ -338,8 +344,9 @@ class EstimatorNode(LoopNode):
             return u_prev
         gap = round((t_ns - self.prev_ns) / period) - 1
         if gap > MAX_GAP_STEPS:
-            self.get_logger().warning(f'{gap} samples lost before t={t_ns * 1e-9:.4f}: '
-                                      f'stepping through the first {MAX_GAP_STEPS} only')
+            self.log_throttled('warning', 'gap', f'{gap} samples lost before '
+                               f't={t_ns * 1e-9:.4f}: stepping through the first '
+                               f'{MAX_GAP_STEPS} only')
             gap = MAX_GAP_STEPS
         s, u = self.prev_ns, u_prev
         for _ in range(gap):
@@ -354,11 +361,12 @@ class EstimatorNode(LoopNode):
             return
         self.degraded = degraded
         if degraded:
-            self.get_logger().error(f'degraded: {self.consecutive_missing} consecutive '
-                                    'missing samples, no estimate published until a '
-                                    'measurement arrives')
+            self.log_throttled('error', 'degraded', f'degraded: {self.consecutive_missing} '
+                               'consecutive missing samples, no estimate published until a '
+                               'measurement arrives', 1.0)
         else:
-            self.get_logger().info('measurements resumed: estimator no longer degraded')
+            self.log_throttled('info', 'resumed', 'measurements resumed: estimator no longer '
+                               'degraded', 1.0)
         self.publish_diagnostics()
 
     def diagnostic_values(self):

@@ -9,6 +9,7 @@ the node has finished or a signal came (the events are dispatched in the executo
 the context shut down, and the process exits 0.
 """
 import argparse
+import gc
 import os
 import signal
 import sys
@@ -95,6 +96,14 @@ def spin_until_finished(executor, node, stop, context, watch_period=0.05):
         node.destroy_timer(timer)
 
 
+def freeze_heap():
+    """Collect once, then move every object made so far (rclpy, numpy, scipy, numba: ~10^6
+    objects) out of the collector's reach (`gc.freeze`): a full collection over them took
+    ~55 ms, a stall of 55 ticks at 1 kHz; objects made later are collected as usual."""
+    gc.collect()
+    gc.freeze()
+
+
 def main_for(node_factory, description, argv=None):
     """Run one node in its own process: `node_factory(context=...)` builds it."""
     argv = sys.argv if argv is None else argv
@@ -127,6 +136,7 @@ def main_for(node_factory, description, argv=None):
         node = node_factory(context=context)
         executor = make_executor(opts.executor, context)
         executor.add_node(node)
+        freeze_heap()
         spin_until_finished(executor, node, stop, context)
     except ConfigError as exc:
         fail(str(exc))
