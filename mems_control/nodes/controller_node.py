@@ -96,7 +96,8 @@ def controller_params(model_name):
         Param('ff_gate', 0.2, 'Carrier mode: no feed-forward where |cos ντ| < ff_gate.',
               lo=0.0, hi=1.0),
         *reference_params(),
-        Param('rho_min_period', 1.0, 'Wall seconds between ρ_min evaluations (0: off).',
+        Param('rho_min_period', 5.0, 'Wall seconds between ρ_min evaluations for /diagnostics '
+              '(0: off; a ρ change is checked at once).',
               lo=0.0, hi=3600.0, read_only=True),
         *guard_params(),
         *loop_io_specs(),
