@@ -31,6 +31,35 @@ def _matmul(X, Y):
 
 
 @kernel()
+def _matmul_t(X, Y):
+    """X Yᵀ."""
+    n, p = X.shape[0], Y.shape[0]
+    out = np.empty((n, p))
+    for i in range(n):
+        for j in range(p):
+            s = 0.0
+            for k in range(X.shape[1]):
+                s += X[i, k] * Y[j, k]
+            out[i, j] = s
+    return out
+
+
+@kernel()
+def _symmetrize(P):
+    """P ← ½(P + Pᵀ) in place; True if every entry is finite."""
+    n = P.shape[0]
+    finite = True
+    for i in range(n):
+        for j in range(i, n):
+            v = 0.5 * (P[i, j] + P[j, i])
+            P[i, j] = v
+            P[j, i] = v
+            if not (v - v == 0.0):
+                finite = False
+    return finite
+
+
+@kernel()
 def _cholesky_lower(M):
     """(L, ok): M = L Lᵀ from M's lower triangle (as potrf); ok False if not PD."""
     n = M.shape[0]
@@ -82,25 +111,10 @@ def rk4_transition(A, Ts, substeps):
 @kernel(f'Tuple(({_M}, boolean))({_M}, {_M}, {_M}, float64, int64)')
 def covariance_time_update(A, P, Q, Ts, substeps):
     """(P⁻(k+1), finite) = (sym(Φ P Φᵀ + Q), all finite), Φ = `rk4_transition(A, Ts, ...)`."""
-    n = P.shape[0]
     Phi = rk4_transition(A, Ts, substeps)
-    PP = _matmul(Phi, P)
-    out = np.empty((n, n))
-    for i in range(n):
-        for j in range(n):
-            s = 0.0
-            for k in range(n):
-                s += PP[i, k] * Phi[j, k]
-            out[i, j] = s + Q[i, j]
-    finite = True
-    for i in range(n):
-        for j in range(i, n):
-            v = 0.5 * (out[i, j] + out[j, i])
-            out[i, j] = v
-            out[j, i] = v
-            if not (v - v == 0.0):
-                finite = False
-    return out, finite
+    out = _matmul_t(_matmul(Phi, P), Phi)
+    out += Q
+    return out, _symmetrize(out)
 
 
 @kernel(f'Tuple((float64[::1], {_M}, float64[::1], boolean))(float64[::1], {_M}, float64[:], '
@@ -148,25 +162,9 @@ def measurement_update(x_prior, P_prior, y, idx, W, theta, Rinv):
             for k in range(j, i):
                 s += G[i, k] * Gi[k, j]
             Gi[i, j] = -s / G[i, i]
-    S = np.empty((n, n))                    # S = L G⁻ᵀ
-    for i in range(n):
-        for j in range(n):
-            s = 0.0
-            for k in range(n):
-                s += L[i, k] * Gi[j, k]
-            S[i, j] = s
-    P = np.empty((n, n))
-    for i in range(n):
-        for j in range(n):
-            s = 0.0
-            for k in range(n):
-                s += S[i, k] * S[j, k]
-            P[i, j] = s
-    for i in range(n):
-        for j in range(i + 1, n):
-            v = 0.5 * (P[i, j] + P[j, i])
-            P[i, j] = v
-            P[j, i] = v
+    S = _matmul_t(L, Gi)                    # S = L G⁻ᵀ
+    P = _matmul_t(S, S)                     # P = S Sᵀ
+    _symmetrize(P)
     for a in range(m):
         innov[a] = y[a] - x_prior[idx[a]]
     for i in range(n):                      # x̂ = x̂⁻ + P Cᵀ R⁻¹ (y − C x̂⁻)
