@@ -122,22 +122,15 @@ class RhoMin:
 # --------------------------------------------------------------------------
 # building blocks
 # --------------------------------------------------------------------------
-def _as_B(B, n: int) -> np.ndarray:
-    B = np.asarray(B, dtype=float)
-    if B.ndim == 1:
-        B = B.reshape(-1, 1)
-    if B.ndim != 2 or B.shape[0] != n or B.shape[1] < 1:
-        raise ValueError(f"B must be n x m (or length-n 1-D) with n={n}, got shape {B.shape}")
-    return B
-
-
-def _as_L(L, n: int) -> np.ndarray:
-    L = np.asarray(L, dtype=float)
-    if L.ndim == 1:
-        L = L.reshape(-1, 1)
-    if L.ndim != 2 or L.shape[0] != n or L.shape[1] < 1:
-        raise ValueError(f"L must be n x q (or length-n 1-D) with n={n}, got shape {L.shape}")
-    return L
+def _as_columns(M, n: int, name: str, cols: str) -> np.ndarray:
+    """`M` as an n x `cols` float matrix (a length-n vector is one column)."""
+    M = np.asarray(M, dtype=float)
+    if M.ndim == 1:
+        M = M.reshape(-1, 1)
+    if M.ndim != 2 or M.shape[0] != n or M.shape[1] < 1:
+        raise ValueError(f"{name} must be n x {cols} (or length-n 1-D) with n={n}, "
+                         f"got shape {M.shape}")
+    return M
 
 
 def _check_r_rho(r, rho) -> Tuple[float, float]:
@@ -176,13 +169,13 @@ def _validate(A, B, Q, r, rho, L):
     n = A.shape[0]
     if not np.all(np.isfinite(A)):
         raise ValueError("A contains non-finite entries")
-    B = _as_B(B, n)
+    B = _as_columns(B, n, "B", "m")
     if not np.all(np.isfinite(B)):
         raise ValueError("B contains non-finite entries")
     Q = _check_Q(Q, n)
     r, rho = _check_r_rho(r, rho)
     if L is not None:
-        L = _as_L(L, n)
+        L = _as_columns(L, n, "L", "q")
         if not np.all(np.isfinite(L)):
             raise ValueError("L contains non-finite entries")
     return A, B, Q, r, rho, L
@@ -200,7 +193,7 @@ def hinf_G(B, r, rho, L=None) -> np.ndarray:
         if L is None:
             G[np.diag_indices(n)] -= 1.0 / rho**2
         else:
-            L = _as_L(L, n)
+            L = _as_columns(L, n, "L", "q")
             G -= (L @ L.T) / rho**2
     return G
 
@@ -832,7 +825,7 @@ class PerTickRiccatiSolver:
             self._rho_c = rho
             self._cvec[0] = 0.0 if rho == math.inf else 1.0 / (rho * rho)
         if L is not None:
-            L = _as_L(L, n)
+            L = _as_columns(L, n, "L", "q")
 
         # H3 = [[A, -G], [A, 0], [0, -G], [Q, A^T]],  G = (2/r) B B^T - (1/rho^2) L L^T
         if (jit.ENABLED and self._kron and L is None and A.flags.writeable
