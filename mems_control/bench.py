@@ -119,7 +119,7 @@ def core_objects(params):
     from mems_control.controllers.hinf import HInfController
     from mems_control.estimators import make_estimator
     from mems_control.nodes.controller_node import reference_from_values, reference_params
-    from mems_control.nodes.estimator_node import _matrix
+    from mems_control.params import diag_or_full
     from mems_control.setpoints import FlatSetpoint
     from mems_sim.models import make_model
     from mems_sim.simulator import PlantSimulator
@@ -132,8 +132,9 @@ def core_objects(params):
                          p.get('dropout', 0.0), p.get('seed', 0))
     n, m = model.n, len(e['measured'])
     est = make_estimator(e['method'], model, tuple(e['measured']), e['dt'],
-                         Q=_matrix(e['Q'], n), R=_matrix(e['R'], m), W=_matrix(e['W'], n),
-                         theta=e['theta'], P0=_matrix(e['P0'], n), x0=e['initial_estimate'],
+                         Q=diag_or_full('Q', e['Q'], n), R=diag_or_full('R', e['R'], m),
+                         W=diag_or_full('W', e['W'], n), theta=e['theta'],
+                         P0=diag_or_full('P0', e['P0'], n), x0=e['initial_estimate'],
                          substeps=e.get('substeps', 10))
     ref = {prm.name: prm.default for prm in reference_params()}
     ref.update({f'reference.{k}': v for k, v in c.get('reference', {}).items()})
@@ -311,14 +312,15 @@ def bench_kf_step(traj, n_steps=None):
     commands of `traj`, interleaved."""
     import mems_sim.integrate as integ
     from mems_control.estimators import make_estimator
-    from mems_control.nodes.estimator_node import _matrix
+    from mems_control.params import diag_or_full
     params = traj['params']
     fast = core_objects(params)[1]
     base = core_objects(params)[1]
     e = params['estimator']['ros__parameters']
     n, m = 4, len(e['measured'])
     ekf = make_estimator('ekf', base.model, tuple(e['measured']), e['dt'],
-                         Q=_matrix(e['Q'], n), R=_matrix(e['R'], m), P0=_matrix(e['P0'], n),
+                         Q=diag_or_full('Q', e['Q'], n), R=diag_or_full('R', e['R'], m),
+                         P0=diag_or_full('P0', e['P0'], n),
                          x0=e['initial_estimate'], substeps=e.get('substeps', 10))
     t_all, ys, us = traj['t'], traj['y'], traj['u']
     steps = len(t_all) if n_steps is None else min(n_steps, len(t_all))

@@ -12,6 +12,8 @@ import dataclasses
 import math
 from typing import Any, Callable, Optional, Sequence
 
+import numpy as np
+
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.exceptions import ParameterException
@@ -166,3 +168,14 @@ class ParameterSet:
             return SetParametersResult(successful=False, reason=str(exc))
         self.values = candidate
         return SetParametersResult(successful=True)
+
+
+def diag_or_full(name, values, n):
+    """A float_list parameter as an n×n matrix: n values are its diagonal, n² values the
+    matrix row by row; ValueError with the reason otherwise."""
+    a = np.asarray(values, dtype=float).ravel()
+    if a.size == n:
+        return np.diag(a)
+    if a.size == n * n:
+        return a.reshape(n, n)
+    raise ValueError(f'{name} needs {n} diagonal or {n * n} entries, got {a.size}')

@@ -13,7 +13,7 @@ from mems_control.actuator_loop import DEFAULTS
 from mems_control.controllers.adaptive_fuzzy import AdaptiveFuzzyController
 from mems_control.estimators.flatness_observer import (ESTIMATE_NAMES, FlatnessObserver,
                                                       feedback_gain, observer_gain)
-from mems_control.params import Param
+from mems_control.params import Param, diag_or_full
 from mems_control.reference_filter import ReferenceFilter, Staircase
 
 _REF = DEFAULTS['reference']
@@ -123,18 +123,9 @@ def controller_specs():
 
 def _config(v):
     cfg = {name: v[name] for name in _TUNABLE}
-    cfg['Q1'] = _matrix3(v['Q1'], 'Q1')
-    cfg['Q2'] = _matrix3(v['Q2'], 'Q2')
+    cfg['Q1'] = diag_or_full('Q1', v['Q1'], 3)
+    cfg['Q2'] = diag_or_full('Q2', v['Q2'], 3)
     return cfg
-
-
-def _matrix3(values, name):
-    a = np.asarray(values, dtype=float)
-    if a.size == 3:
-        return np.diag(a)
-    if a.size == 9:
-        return a.reshape(3, 3)
-    raise ValueError(f'{name} needs 3 diagonal or 9 entries, got {a.size}')
 
 
 def build_controller(v):

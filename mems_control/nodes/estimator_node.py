@@ -39,7 +39,7 @@ from mems_control.nodes import actuator_methods
 from mems_control.nodes.base import (ERROR, OK, WARN, LoopNode, loop_io_specs,
                                       model_from_values, model_param_specs)
 from mems_control.nodes.runtime import main_for
-from mems_control.params import ConfigError, Param
+from mems_control.params import ConfigError, Param, diag_or_full
 from mems_control import fast_io
 from mems_control.ros_io import InputRejected
 from mems_sim.models import MODELS
@@ -95,15 +95,6 @@ def estimator_params(model_name, method='hinf_kf'):
               'float_list'),
         Param('theta', 0.0, 'H-infinity level θ (6.124); 0 is the Kalman filter.', lo=0.0),
     ]
-
-
-def _matrix(values, n):
-    a = np.asarray(values, dtype=float)
-    if a.size == n:
-        return np.diag(a)
-    if a.size == n * n:
-        return a.reshape(n, n)
-    raise ValueError(f'needs {n} diagonal or {n * n} entries, got {a.size}')
 
 
 class EstimatorNode(LoopNode):
@@ -173,11 +164,12 @@ class EstimatorNode(LoopNode):
             return
         model = model_from_values(self.model_name, v)
         n, m = model.n, len(v['measured'])
-        Q, R, W = _checked('Q', v['Q'], n), _checked('R', v['R'], m), _checked('W', v['W'], n)
+        Q, R, W = (diag_or_full('Q', v['Q'], n), diag_or_full('R', v['R'], m),
+                   diag_or_full('W', v['W'], n))
         if self.est is None:
             self.est = make_estimator(
                 v['method'], model, tuple(v['measured']), v['dt'], Q=Q, R=R, W=W,
-                theta=v['theta'], P0=_checked('P0', v['P0'], n), x0=v['initial_estimate'],
+                theta=v['theta'], P0=diag_or_full('P0', v['P0'], n), x0=v['initial_estimate'],
                 substeps=v['substeps'])
             return
         est = self.est
@@ -382,12 +374,6 @@ class EstimatorNode(LoopNode):
         level = WARN if self.failures or values.get('theta_fallbacks', 0) else OK
         return level, 'running', values
 
-
-def _checked(name, values, n):
-    try:
-        return _matrix(values, n)
-    except ValueError as exc:
-        raise ValueError(f'{name} {exc}') from None
 
 
 def main(argv=None):
