@@ -303,6 +303,18 @@ def clock_writer():
     return lambda stamp_ns: Clock(clock=ns_to_stamp(stamp_ns))
 
 
+def publish_function(pub):
+    """The call a loop node publishes with on `pub`: when the loop publishes CDR bytes
+    (`enabled()`) rclpy's own `publish_raw` on the publisher's handle, which is what
+    `Publisher.publish` calls for bytes after its type checks and handle context (~2 µs of
+    ~4–5 a publication, six a lockstep step); else `pub.publish`, also when `publish` was
+    replaced on this publisher (a test counting or capturing what is published)."""
+    raw = None
+    if enabled() and 'publish' not in vars(pub):
+        raw = getattr(pub.handle, 'publish_raw', None)
+    return pub.publish if raw is None else raw
+
+
 def reader(names, field='position'):
     """`JointStateReader(names, field).read`: msg (bytes or message) → (stamp_ns, values)."""
     return JointStateReader(names, field).read

@@ -7,7 +7,8 @@ Sample k: the measurement (unless dropped), true_state, then /clock, all stamped
 
 Modes: `lockstep` publishes sample k, waits for the command whose stamp equals sample k's,
 then steps (after `lockstep_timeout` wall seconds it holds the last command, counts a miss and
-steps anyway). It waits for every sample, dropped or not: the estimator answers a dropped
+steps anyway; a watch timer every eighth of the timeout checks the wait: a one-shot timer
+cancelled and reset every sample cost ~30 µs a step in the EventsExecutor). It waits for every sample, dropped or not: the estimator answers a dropped
 one with a prediction (its /clock is the cue), as `closed_loop.run_loop` steps the estimator
 with y = None. `realtime` steps on a wall timer at `rate` Hz with the latest command.
 
@@ -95,6 +96,9 @@ class PlantNode(LoopNode):
         self._write_meas = fast_io.writer(self.sim.measured)
         self._write_true = fast_io.writer(self.sim.model.state_names)
         self._write_clock = fast_io.clock_writer()
+        self.bind_publish('_publish_meas', self.pub_meas)
+        self.bind_publish('_publish_true', self.pub_true)
+        self.bind_publish('_publish_clock', self.pub_clock)
         self._read_cmd = fast_io.reader(COMMAND_NAMES, 'effort')
         self.u = 0.0                  # held command
         self.waiting_ns = None        # lockstep: stamp whose answer we wait for
@@ -115,9 +119,9 @@ class PlantNode(LoopNode):
         self.ticks = 0                # realtime timer ticks after sample 0
         self.wall_start_ns = None     # monotonic ns of sample 0
         self.wall_last_ns = None      # monotonic ns of the last sample published
+        self._wait_since_ns = None    # lockstep: monotonic ns when the wait for a command began
         if self.lockstep:
-            self._wait_timer = self.create_timer(v['lockstep_timeout'], self._on_timeout)
-            self._wait_timer.cancel()
+            self._wait_timer = self._create_wait_timer(v['lockstep_timeout'])
         self.create_timer(v['diagnostics_period'], self.publish_diagnostics)
         if v['autostart']:
             self._start_timer = self.create_timer(0.02, self._try_autostart)
@@ -142,11 +146,12 @@ class PlantNode(LoopNode):
         sim.bias = np.asarray(v['disturbance_bias'], dtype=float)
         if self._wait_timer is not None and v['lockstep_timeout'] != self.params.values[
                 'lockstep_timeout']:
-            running = not self._wait_timer.is_canceled()
             self.destroy_timer(self._wait_timer)
-            self._wait_timer = self.create_timer(v['lockstep_timeout'], self._on_timeout)
-            if not running:
-                self._wait_timer.cancel()
+            self._wait_timer = self._create_wait_timer(v['lockstep_timeout'])
+
+    def _create_wait_timer(self, timeout):
+        """The lockstep watch: every timeout/8 (at least 1 ms) it checks the wait."""
+        return self.create_timer(max(timeout / 8.0, 1e-3), self._check_wait)
 
     # -- loop -------------------------------------------------------------------------------
     def loop_connected(self):
@@ -185,16 +190,16 @@ class PlantNode(LoopNode):
             self.wall_start_ns = now
         self.wall_last_ns = now
         if y is not None:             # the measurement first: it starts the loop's latency
-            self.pub_meas.publish(self._write_meas(t_ns, y))
+            self._publish_meas(self._write_meas(t_ns, y))
             sent = self._sent_wall
             sent[t_ns] = now
             if len(sent) > 64:
                 del sent[next(iter(sent))]
-        self.pub_true.publish(self._write_true(t_ns, sim.x))
-        self.pub_clock.publish(self._write_clock(t_ns))
+        self._publish_true(self._write_true(t_ns, sim.x))
+        self._publish_clock(self._write_clock(t_ns))
         if self.lockstep:
             self.waiting_ns = t_ns
-            self._wait_timer.reset()
+            self._wait_since_ns = now
 
     def _advance(self):
         """Step the simulator with the held command, then publish the next sample."""
@@ -262,20 +267,19 @@ class PlantNode(LoopNode):
         if self.finished or not self.started:
             return
         if self.lockstep and self.waiting_ns == stamp:
-            self._wait_timer.cancel()
             self.waiting_ns = None
             self._advance()
 
-    def _on_timeout(self):
-        if self.finished or self.waiting_ns is None:
-            self._wait_timer.cancel()
+    def _check_wait(self):
+        if (self.finished or self.waiting_ns is None
+                or time.monotonic_ns() - self._wait_since_ns
+                < self.params.values['lockstep_timeout'] * 1e9):
             return
         self.misses += 1
         self.log_throttled('warning', 'timeout', f'no command for sample t={self.sim.t:.4f} '
                            f'within {self.params.values["lockstep_timeout"]} s: holding '
                            f'u={self.u:g} ({self.misses} misses)')
         self.waiting_ns = None
-        self._wait_timer.cancel()
         self._advance()
 
     def _on_tick(self):

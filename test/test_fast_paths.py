@@ -228,6 +228,47 @@ def test_clock_writer_falls_back_to_message_objects_when_disabled(monkeypatch):
     assert fast_io.clock_writer()(1_500_000_000) == fast_io.encode_clock(1_500_000_000)
 
 
+def test_publish_function_sends_the_same_bytes_and_honours_a_replaced_publish(monkeypatch):
+    """The handle's publish_raw when enabled (what Publisher.publish calls for bytes), the
+    message-object path when disabled, and a `publish` replaced on the publisher wins."""
+    import time
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    try:
+        node = rclpy.create_node('publish_function_test', context=ctx)
+        pub = node.create_publisher(JointState, 'pf_topic', 10)
+        got = []
+        node.create_subscription(JointState, 'pf_topic', got.append, 10, raw=True)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        end = time.monotonic() + 10.0
+        while pub.get_subscription_count() < 1 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.01)
+        monkeypatch.setattr(fast_io, '_ENABLED', True)
+        send = fast_io.publish_function(pub)
+        assert send == pub.handle.publish_raw
+        data = [fast_io.writer(('x1', 'x3'))(k, [0.5 * k, -1.0]) for k in range(3)]
+        for d in data:
+            send(d)
+        while len(got) < 3 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.01)
+        assert got == data
+        monkeypatch.setattr(fast_io, '_ENABLED', False)
+        assert fast_io.publish_function(pub) == pub.publish
+        monkeypatch.setattr(fast_io, '_ENABLED', True)
+        seen = []
+        pub.publish = seen.append
+        fast_io.publish_function(pub)(data[0])
+        assert seen == [data[0]]
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
 # ----------------------------------------------------------------------------- latency
 def test_latency_stats_percentiles_and_constant_memory():
     st = LatencyStats(max_us=1000)

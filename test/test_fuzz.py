@@ -209,6 +209,7 @@ class Harness:
                                   if t != '/clock' or t in self.subs}
         for pub in node.publishers:
             pub.publish = self._captured(pub)
+        node.rebind_publishers()
         self.ex.add_node(node)
         self.spin_until(lambda: all(p.get_subscription_count() >= 1 for t, p in self.pubs.items()
                                     if t in self.subs)

@@ -55,6 +55,8 @@ def recorded(tmp_path_factory):
                            (p.pub_diag, '/diagnostics'), (e.pub_diag, '/diagnostics'),
                            (c.pub_diag, '/diagnostics')):
             _count_publishes(pub, published, topic)
+        for nd in (p, e, c):
+            nd.rebind_publishers()
         s.start()
         s.spin_until(lambda: s.plant.finished, 120)
         s.drain()

@@ -84,6 +84,7 @@ class LoopNode(Node):
         self._increments = collections.deque(maxlen=PERIOD_WINDOW)
         self._follows_clock = False
         self._kept_stale = None       # (stamp_ns, sample) of the last stale sample
+        self._fast_publishers = {}    # attribute -> publisher (bind_publish)
 
     def announce_ready(self, detail):
         """The node's start-up line, once it is built; it also pays two first-use costs before
@@ -103,6 +104,16 @@ class LoopNode(Node):
         v = self.params.values
         self.qos = loop_qos(v.get('reliable', True), v.get('qos_depth', 10))
         return v
+
+    def bind_publish(self, attr, pub):
+        """`self.<attr>(data)` publishes on `pub` the fast way (`fast_io.publish_function`)."""
+        self._fast_publishers[attr] = pub
+        setattr(self, attr, fast_io.publish_function(pub))
+
+    def rebind_publishers(self):
+        """Bind again, after a publisher's `publish` was replaced (tests)."""
+        for attr, pub in self._fast_publishers.items():
+            setattr(self, attr, fast_io.publish_function(pub))
 
     def check_stamp(self, stamp_ns, newest_ns=None):
         """Refuse a stamp not newer than the last accepted one (stale, duplicate, reordered)."""

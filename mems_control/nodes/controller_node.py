@@ -151,6 +151,8 @@ class ControllerNode(LoopNode):
         # CDR bytes in and out on the loop topics (fast_io): no Python message objects
         self._write_cmd = fast_io.writer(('voltage',), 'effort')
         self._write_sp = fast_io.writer(self.state_names)
+        self.bind_publish('_publish_cmd', self.pub_cmd)
+        self.bind_publish('_publish_sp', self.pub_sp)
         self._read_est = fast_io.reader(estimate_names)
         self.create_subscription(JointState, 'state_estimate', self._on_estimate, self.qos,
                                  raw=fast_io.raw())
@@ -216,9 +218,9 @@ class ControllerNode(LoopNode):
             t0 = time.perf_counter()
             u = self._u_law = self.ctrl.compute(t_ns * 1e-9, x_hat)
             self.last_stamp_ns = t_ns
-            self.pub_cmd.publish(self._write_cmd(t_ns, (u,)))
+            self._publish_cmd(self._write_cmd(t_ns, (u,)))
             self.tick_time = time.perf_counter() - t0
-            self.pub_sp.publish(self._write_sp(t_ns, self.ctrl.last_setpoint))
+            self._publish_sp(self._write_sp(t_ns, self.ctrl.last_setpoint))
             if self._tick_gap is not None:      # a ρ_min worker waits for this gap
                 self._tick_gap.set()
         if self.safe:
@@ -241,7 +243,7 @@ class ControllerNode(LoopNode):
             u = self.ctrl.external_command(t, safe_value(
                 v['safe_mode'], self._u_law, t, self.last_estimate_ns * 1e-9, v['safe_decay']))
             self.last_stamp_ns = t_ns
-            self.pub_cmd.publish(self._write_cmd(t_ns, (u,)))
+            self._publish_cmd(self._write_cmd(t_ns, (u,)))
         if entering:
             self._set_safe(True)
 

@@ -134,6 +134,7 @@ class EstimatorNode(LoopNode):
         self.pub_est = self.create_publisher(JointState, 'state_estimate', self.qos)
         # CDR bytes in and out on the loop topics (fast_io): no Python message objects
         self._write_est = fast_io.writer(self.state_names)
+        self.bind_publish('_publish_est', self.pub_est)
         self._read_meas = fast_io.reader(self.measured)
         self._read_cmd = fast_io.reader(COMMAND_NAMES, 'effort')
         self.create_subscription(JointState, 'measurement', self._on_measurement, self.qos,
@@ -314,7 +315,7 @@ class EstimatorNode(LoopNode):
         if not np.all(np.isfinite(out)):
             self.failures += 1
             return
-        self.pub_est.publish(self._write_est(t_ns, out))
+        self._publish_est(self._write_est(t_ns, out))
         if y is not None:
             self._set_degraded(False)
 
