@@ -92,13 +92,23 @@ class FlatSetpoint:
     def __init__(self, model, reference):
         self.model = model
         self.reference = reference
+        self._ahead = None            # (t, at(t)) computed ahead by `prepare`
 
     def at(self, t):
         """(x_d, b·u_d): desired state (6.126) and the input term of x4' that holds it (6.127)."""
+        ahead = self._ahead
+        if ahead is not None and ahead[0] == t:
+            return ahead[1]
         y = self.reference.derivatives(t)
         if hasattr(y, 'tolist'):
             y = y.tolist()            # Python floats: the same arithmetic, ~3× cheaper
         return self.model.flat_to_state(y), self.model.flat_to_input(y, t)
+
+    def prepare(self, t):
+        """Compute `at(t)` now and keep it for the call at that t (the controller node, for
+        the next tick, after the command went out: off the estimate→command path)."""
+        self._ahead = None
+        self._ahead = (t, self.at(t))
 
 
 def _finite(name, value):

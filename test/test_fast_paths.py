@@ -137,6 +137,21 @@ def test_setpoint_float_arithmetic_equals_the_array_form():
         assert ff == model.flat_to_input(d, t)
 
 
+def test_setpoint_prepared_ahead_is_the_same_and_only_for_its_time():
+    """`prepare(t)` then `at(t)`: the values a fresh setpoint gives at t, bit for bit; a
+    prepared t is not returned for another t."""
+    ref = Reference('sines', 0.1, [0.5, 0.2], [0.7, 2.3], [0.0, 1.0])
+    sp, fresh = (FlatSetpoint(make_model('vdp_duffing'), ref) for _ in range(2))
+    for k in range(200):
+        t = k * 0.01
+        if k % 3:
+            sp.prepare(t)
+        elif k % 2:
+            sp.prepare(t + 0.01)                 # prepared for another tick: not used
+        (x_d, ff), (x_ref, ff_ref) = sp.at(t), fresh.at(t)
+        assert np.array_equal(x_d, x_ref) and ff == ff_ref
+
+
 # ----------------------------------------------------------------------------- fast_io
 SHAPES = [(('x1', 'x3'), 'position', [0.25, -1.5e-300]),
           (('x1', 'x2', 'x3', 'x4'), 'position', [1.0, -2.0, 3.5, math.pi]),

@@ -437,3 +437,45 @@ def test_core_does_not_import_rclpy():
     code = ('import sys, mems_control.estimators as e, mems_control.estimators.hinf_kf, '
             'mems_control.estimators.ekf; assert "rclpy" not in sys.modules')
     subprocess.run([sys.executable, '-c', code], check=True)
+
+
+def test_predict_ahead_gives_bit_identical_steps_and_is_dropped_when_stale():
+    """`predict_ahead(t, u)` before `step(t, y, u)` changes nothing, bit for bit, over a run
+    with dropouts, and the step then does no time update of its own; a prediction for
+    another t or u, or made before Q changed or a reset, is not used (the step redoes the
+    time update): the same x̂, P and counters as without."""
+    _, rows = vdp_record(seed=5, dropout=0.2)
+    ref, ahead = vdp_filter('hinf_kf', theta=0.02), vdp_filter('hinf_kf', theta=0.02)
+    in_step, updates_in_step = [False], []
+    time_update = ahead._time_update
+
+    def counted(t, u):
+        if in_step[0]:
+            updates_in_step.append(t)
+        return time_update(t, u)
+    ahead._time_update = counted
+    rng = np.random.default_rng(3)
+    Q2 = np.eye(4) * (2 * SIGMA * VDP_TS) ** 2
+    used, started = 0, 0
+    for k, (t, y, u_prev) in enumerate(rows):
+        if k in (150, 300):          # predicted, then Q changes / the filter is reset
+            ahead.predict_ahead(t, u_prev)
+            for est in (ref, ahead):
+                est.set_Q(Q2) if k == 150 else est.reset()
+        else:
+            case = rng.integers(4)
+            if case == 0:
+                ahead.predict_ahead(t, u_prev)             # used
+                used += ahead._started       # before the first step: nothing to predict
+            elif case == 1:
+                ahead.predict_ahead(t + VDP_TS, u_prev)    # another sample: redone
+            elif case == 2:
+                ahead.predict_ahead(t, u_prev + 0.1)       # another command: redone
+        started += ref._started
+        in_step[0] = True
+        a, b = ref.step(t, y, u_prev), ahead.step(t, y, u_prev)
+        in_step[0] = False
+        assert np.array_equal(a, b), k
+        assert np.array_equal(ref.P, ahead.P) and np.array_equal(ref.P_prior, ahead.P_prior)
+    assert ref.diagnostics() == ahead.diagnostics()
+    assert used > 100 and len(updates_in_step) == started - used

@@ -402,12 +402,39 @@ class HInfinityKalmanFilter(_FilterBase):
         K = P[:, self.C_index] @ self._Rinv  # K = P⁻ D Cᵀ R⁻¹ = P Cᵀ R⁻¹
         return x_prior + K @ innov, P
 
+    def predict_ahead(self, t, u_prev):
+        """The time update (6.125) of the next `step(t, ·, u_prev)`, done now: a real-time
+        node calls it once the command is known, so that when the measurement comes only
+        the measurement update is left. `step` takes it if nothing changed in between (the
+        same t and u_prev, posterior, Q, model, Ts, substeps), else it is redone there; the
+        result is the same either way, bit for bit."""
+        t, u = check_scalar('t', t), check_scalar('u_prev', u_prev)
+        if not self._started:
+            return
+        events = self.nonfinite_events
+        x_prior, P_prior = self._time_update(t, u)
+        self._ahead = (t, u, self._x, self._P, self._Q, self.model, self.Ts, self.substeps,
+                       x_prior, P_prior, self.nonfinite_events - events)
+        self.nonfinite_events = events         # counted when `step` takes it
+
+    def _prior_ahead(self, t, u):
+        """The prior `predict_ahead` made for (t, u), if still valid; None otherwise."""
+        ahead, self._ahead = getattr(self, '_ahead', None), None
+        if ahead is None:
+            return None
+        at, au, x, P, Q, model, Ts, substeps, x_prior, P_prior, events = ahead
+        if (at == t and au == u and x is self._x and P is self._P and Q is self._Q
+                and model is self.model and Ts == self.Ts and substeps == self.substeps):
+            self.nonfinite_events += events
+            return x_prior, P_prior
+        return None
+
     def step(self, t, y, u_prev):
         """One tick: time update (6.125) with u_prev, then measurement update (6.124) with y
         (None: missing sample). Returns a copy of x̂(k). ValueError on a bad y, state kept."""
         t, y, u = self._check_inputs(t, y, u_prev)
         if self._started:
-            x_prior, P_prior = self._time_update(t, u)
+            x_prior, P_prior = self._prior_ahead(t, u) or self._time_update(t, u)
         else:
             x_prior, P_prior = self._x0.copy(), self._P0.copy()
         if y is None:

@@ -10,7 +10,9 @@ Measurement k is processed with the command that answers measurement k−1 (the 
 over [t_{k−1}, t_k]). If that command has not arrived yet the measurement waits for it, at
 most `command_wait` wall seconds or until the next measurement, and is then processed with the
 last command received (counted as `missing_commands`). This makes a lockstep run
-deterministic whatever order the executor delivers the two topics in.
+deterministic whatever order the executor delivers the two topics in. The H∞ KF's time update
+for sample k is done as soon as the command answering k−1 is in (`predict_ahead`), so that
+in real time only the measurement update lies between measurement k and its estimate.
 
 Dropouts: the plant publishes /clock t_k after measurement k, so a /clock stamp with no
 measurement for it within `loss_wait` wall seconds (the two topics are not ordered with
@@ -135,6 +137,7 @@ class EstimatorNode(LoopNode):
         # CDR bytes in and out on the loop topics (fast_io): no Python message objects
         self._write_est = fast_io.writer(self.state_names)
         self.bind_publish('_publish_est', self.pub_est)
+        self._predict_ahead = getattr(self.est, 'predict_ahead', None)
         self._read_meas = fast_io.reader(self.measured)
         self._read_cmd = fast_io.reader(COMMAND_NAMES, 'effort')
         self.create_subscription(JointState, 'measurement', self._on_measurement, self.qos,
@@ -205,6 +208,13 @@ class EstimatorNode(LoopNode):
             t_ns, y, _ = self.pending
             self.pending = None
             self._process(t_ns, y, self.commands[stamp])
+        elif stamp == self.prev_ns and self.period_ns and self._predict_ahead is not None:
+            # the next sample's time update now, off the path from its measurement to the
+            # estimate (the filter redoes it if anything changed meanwhile)
+            try:
+                self._predict_ahead((stamp + self.period_ns) * 1e-9, self.commands[stamp])
+            except (ValueError, np.linalg.LinAlgError):
+                pass                     # the step itself will meet and report it
 
     def _on_measurement(self, msg):
         try:
