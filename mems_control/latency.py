@@ -35,7 +35,10 @@ class LatencyStats:
         if not self.count:
             return math.nan
         rank = max(1, int(math.ceil(q / 100.0 * self.count)))
-        i = int(np.searchsorted(np.cumsum(self.bins), rank))
+        # bins past the max are empty: summing up to it only (a few thousand bins, not
+        # 50,000: ~5 µs instead of ~150 µs, which the plant paid twice per /diagnostics)
+        top = min(self.max_ns // 1000, self.max_us) + 1
+        i = int(np.searchsorted(np.cumsum(self.bins[:top]), rank))
         if i >= self.max_us:
             return self.max_ns / 1000.0
         return min(float(i + 1), self.max_ns / 1000.0)

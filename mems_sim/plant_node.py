@@ -122,7 +122,7 @@ class PlantNode(LoopNode):
         self._wait_since_ns = None    # lockstep: monotonic ns when the wait for a command began
         if self.lockstep:
             self._wait_timer = self._create_wait_timer(v['lockstep_timeout'])
-        self.create_timer(v['diagnostics_period'], self.publish_diagnostics)
+        self.start_diagnostics(v['diagnostics_period'])
         if v['autostart']:
             self._start_timer = self.create_timer(0.02, self._try_autostart)
         self.announce_ready(f'{self.model_name}, {v["mode"]}')
@@ -269,6 +269,7 @@ class PlantNode(LoopNode):
         if self.lockstep and self.waiting_ns == stamp:
             self.waiting_ns = None
             self._advance()
+        self.tick_done()
 
     def _check_wait(self):
         if (self.finished or self.waiting_ns is None

@@ -298,6 +298,24 @@ def test_latency_stats_percentiles_and_constant_memory():
     assert LatencyStats().summary()['p50_us'] is None
 
 
+def test_latency_percentiles_equal_the_ranked_samples():
+    """Each percentile is the 1 µs bin edge above the ceil(q·n)-th smallest sample (capped
+    by the max), with or without overflow: the histogram summed only up to the max bin."""
+    rng = np.random.default_rng(4)
+    for overflow in (False, True):
+        st = LatencyStats(max_us=3000)
+        ns = rng.gamma(2.0, 300_000.0, 5000).astype(np.int64)
+        if overflow:
+            ns[:7] = 4_000_000_000 + np.arange(7)
+        for v in ns:
+            st.add(int(v))
+        srt = np.sort(ns)
+        for q in (1, 50, 90, 99, 99.9, 100):
+            x = srt[max(1, math.ceil(q / 100 * srt.size)) - 1]
+            want = srt[-1] / 1000 if x // 1000 >= 3000 else min(x // 1000 + 1.0, srt[-1] / 1000)
+            assert st.percentile_us(q) == want, (overflow, q)
+
+
 def test_throttled_log_checks_its_throttle_before_rclpy():
     """ThrottledLog: at most one message per key and period reaches the logger (a suppressed
     one never calls it: rclpy looks up the caller's frame first, ms with numba loaded); the

@@ -580,3 +580,29 @@ def test_signal_ends_running_plant_cleanly(sig, mode):
     finally:
         proc.close()
     proc.assert_clean_exit()
+
+
+def test_periodic_diagnostics_wait_for_the_gap_after_a_tick(loop):
+    """While ticks are answered, the timer's /diagnostics is sent by the next `tick_done`
+    (the gap after a tick), not by the timer; idle, or when no tick came for a whole
+    period, the timer sends it itself. Immediate ones (state changes) are not deferred."""
+    plant = loop.plant(autostart=False, diagnostics_period=3600.0)
+    sent = []
+    plant.pub_diag.publish = sent.append
+    plant._on_diagnostics_timer()                  # idle: at once
+    assert len(sent) == 1
+    plant.tick_done()
+    plant._on_diagnostics_timer()                  # ticking: deferred
+    assert len(sent) == 1
+    plant.tick_done()                              # the gap: sent now, once
+    plant.tick_done()
+    assert len(sent) == 2
+    plant._on_diagnostics_timer()                  # a tick since the last period: deferred
+    plant._on_diagnostics_timer()                  # no tick in a whole period: sent
+    assert len(sent) == 3
+    plant.tick_done()
+    plant._on_diagnostics_timer()
+    plant.publish_diagnostics()                    # an immediate one clears the due one
+    plant.tick_done()
+    assert len(sent) == 4
+    assert all(isinstance(m, DiagnosticArray) for m in sent)

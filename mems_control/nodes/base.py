@@ -85,6 +85,8 @@ class LoopNode(Node):
         self._follows_clock = False
         self._kept_stale = None       # (stamp_ns, sample) of the last stale sample
         self._fast_publishers = {}    # attribute -> publisher (bind_publish)
+        self._diagnostics_due = False  # a periodic /diagnostics waits for the next gap
+        self._ticking = False         # a tick was answered since the last period
 
     def announce_ready(self, detail):
         """The node's start-up line, once it is built; it also pays two first-use costs before
@@ -185,7 +187,28 @@ class LoopNode(Node):
         """(level, message, values) of this node's /diagnostics status."""
         raise NotImplementedError
 
+    def start_diagnostics(self, period):
+        """Periodic /diagnostics every `period` s. While the loop runs, each is sent in the
+        gap after the node's next answered tick (`tick_done`), not whenever the timer fires:
+        building and sending one takes ~0.1–0.2 ms, enough to make a 1 kHz tick late if it
+        falls between a measurement and its command. Idle (no tick for a period): at once."""
+        self.create_timer(period, self._on_diagnostics_timer)
+
+    def _on_diagnostics_timer(self):
+        if self._ticking:
+            self._ticking = False
+            self._diagnostics_due = True
+        else:
+            self.publish_diagnostics()
+
+    def tick_done(self):
+        """The node has answered a tick (the gap before the next one begins)."""
+        self._ticking = True
+        if self._diagnostics_due:
+            self.publish_diagnostics()
+
     def publish_diagnostics(self):
+        self._diagnostics_due = False
         level, message, values = self.diagnostic_values()
         values = dict(values)
         values['rejected_inputs'] = self.rejections.total

@@ -160,7 +160,7 @@ class ControllerNode(LoopNode):
         self.follow_clock()
         if not self.adaptive and v['rho_min_period'] > 0:
             self.create_timer(v['rho_min_period'], self._update_rho_min)
-        self.create_timer(v['diagnostics_period'], self.publish_diagnostics)
+        self.start_diagnostics(v['diagnostics_period'])
         if not self.adaptive:     # the first tick's cold paths (Schur start, LAPACK), on a copy
             copy.deepcopy(self.ctrl).compute(0.0, np.zeros(len(self.state_names)))
         self.announce_ready(f'{self.method} on state_estimate -> voltage_command')
@@ -224,6 +224,7 @@ class ControllerNode(LoopNode):
             self._publish_sp(self._write_sp(t_ns, self.ctrl.last_setpoint))
             if self.period_ns and self._prepare_setpoint:   # the next tick's, in the gap
                 self.ctrl.setpoint.prepare((t_ns + self.period_ns) * 1e-9)
+            self.tick_done()
             if self._tick_gap is not None:      # a ρ_min worker waits for this gap
                 self._tick_gap.set()
         if self.safe:

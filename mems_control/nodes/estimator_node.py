@@ -151,7 +151,7 @@ class EstimatorNode(LoopNode):
         if v['loss_wait'] > 0:
             self._loss_timer = self.create_timer(v['loss_wait'], self._resolve_loss)
             self._loss_timer.cancel()
-        self.create_timer(v['diagnostics_period'], self.publish_diagnostics)
+        self.start_diagnostics(v['diagnostics_period'])
         if self.method in FILTERS:   # the first steps' cold paths (both updates), on a copy
             twin, y0 = copy.deepcopy(self.est), np.zeros(len(self.measured))
             twin.step(0.0, y0, 0.0)
@@ -328,6 +328,7 @@ class EstimatorNode(LoopNode):
         self._publish_est(self._write_est(t_ns, out))
         if y is not None:
             self._set_degraded(False)
+        self.tick_done()
 
     def _missing(self, published=True):
         """Count a sample stepped with y = None; beyond max_predictions: degraded."""
