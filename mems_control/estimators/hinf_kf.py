@@ -33,6 +33,8 @@ repair or fallback, stays on this numpy/LAPACK path, which is also the reference
 No rclpy here: plain numpy/scipy, driven by the estimator node or by scripts and tests.
 """
 
+import math
+
 import numpy as np
 import scipy.linalg
 from scipy.linalg.lapack import dpotrf, dtrtri
@@ -137,6 +139,11 @@ def propagate(model, t0, x, u, Ts, substeps):
 
 def check_y(y, m):
     """y as a finite float vector of size m, or ValueError."""
+    if type(y) is np.ndarray and y.shape == (m,) and y.dtype == np.float64:
+        # what the nodes pass (the reader's array): checked as floats, ~6x cheaper
+        if all(map(math.isfinite, y.tolist())):
+            return y
+        raise ValueError(f'measurement must be finite, got {y.tolist()}')
     try:
         a = np.asarray(y, dtype=float).reshape(-1)
     except (TypeError, ValueError):
@@ -440,7 +447,9 @@ class HInfinityKalmanFilter(_FilterBase):
         if y is None:
             self.updates_skipped += 1
         x, P = self._measurement_update(x_prior, P_prior, y)
-        if not (np.isfinite(x).all() and np.isfinite(P).all()):
+        # a sum is finite only if every term is (an overflowing sum of finite terms is taken
+        # as non-finite too: the prior is kept, as for a NaN); ~1/3 of two isfinite().all()
+        if not (math.isfinite(x.sum()) and math.isfinite(P.sum())):
             self.nonfinite_events += 1
             x, P = x_prior.copy(), P_prior.copy()
         self._x_prior, self._P_prior = x_prior, P_prior
