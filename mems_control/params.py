@@ -109,6 +109,30 @@ def _number(name, value):
     return v
 
 
+def resolve_values(specs, given, where):
+    """The values a node declares, without a node: each spec's value in `given` (a
+    parameter-file section, nested mappings as dotted names) or its default, checked by
+    `Param.coerce`; ConfigError for unknown names or invalid values, as `ParameterSet`."""
+    flat = {}
+
+    def walk(section, prefix):
+        for key, value in section.items():
+            if isinstance(value, dict):
+                walk(value, f'{prefix}{key}.')
+            else:
+                flat[f'{prefix}{key}'] = value
+    walk(given or {}, '')
+    known = {p.name: p for p in specs}
+    unknown = sorted(k for k in flat if k not in known and k != 'use_sim_time')
+    if unknown:
+        raise ConfigError(f'unknown parameter(s) for node {where!r}: {", ".join(unknown)}; '
+                          f'known: {", ".join(sorted(known))}')
+    try:
+        return {p.name: p.coerce(flat.get(p.name, p.default)) for p in specs}
+    except ValueError as exc:
+        raise ConfigError(f'invalid parameter for node {where!r}: {exc}') from None
+
+
 class ParameterSet:
     """Declares `specs` on `node`; `values` holds the committed values by name."""
 

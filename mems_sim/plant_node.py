@@ -77,6 +77,18 @@ def plant_params(model_name):
     ]
 
 
+def simulator_from_values(model_name, v):
+    """The `PlantSimulator` of a full set of plant parameter values (ValueError if invalid):
+    what the node builds at start-up, and `mems run --offline`."""
+    model = model_from_values(model_name, v)
+    if len(v['disturbance_bias']) != model.n:
+        raise ValueError(f'disturbance_bias needs {model.n} values, got '
+                         f'{len(v["disturbance_bias"])}')
+    return PlantSimulator(model, v['initial_state'], v['dt'], v['substeps'], v['measured'],
+                          v['sigma_w'], v['sigma_v'], v['dropout'], v['seed'],
+                          v['disturbance_bias'])
+
+
 class PlantNode(LoopNode):
     """ROS wrapper of `PlantSimulator`."""
 
@@ -130,15 +142,13 @@ class PlantNode(LoopNode):
     # -- parameters -------------------------------------------------------------------------
     def _apply(self, v):
         """Validate a candidate parameter set and, if it all works, apply it to the simulator."""
-        model = model_from_values(self.model_name, v)
-        n = model.n
-        if len(v['disturbance_bias']) != n:
-            raise ValueError(f'disturbance_bias needs {n} values, got {len(v["disturbance_bias"])}')
         if self.sim is None:
-            self.sim = PlantSimulator(model, v['initial_state'], v['dt'], v['substeps'],
-                                      v['measured'], v['sigma_w'], v['sigma_v'], v['dropout'],
-                                      v['seed'], v['disturbance_bias'])
+            self.sim = simulator_from_values(self.model_name, v)
             return
+        model = model_from_values(self.model_name, v)
+        if len(v['disturbance_bias']) != model.n:
+            raise ValueError(f'disturbance_bias needs {model.n} values, got '
+                             f'{len(v["disturbance_bias"])}')
         sim = self.sim
         sim.model, sim.dt, sim.substeps = model, v['dt'], v['substeps']
         sim.noise.sigma_w, sim.noise.sigma_v = v['sigma_w'], v['sigma_v']

@@ -27,13 +27,11 @@ from sensor_msgs.msg import JointState  # noqa: E402
 
 from mems_control.controllers.command_guard import SlewRateLimit, safe_value  # noqa: E402
 from mems_control.controllers.hinf import HInfController, validate_weight_matrix  # noqa: E402
-from mems_control.estimators import make_estimator  # noqa: E402
 from mems_control.nodes import actuator_methods  # noqa: E402
 from mems_control.nodes.base import FUTURE_PERIODS  # noqa: E402
 from mems_control.nodes.base import model_from_values  # noqa: E402
 from mems_control.nodes.controller_node import ControllerNode, reference_from_values  # noqa
-from mems_control.nodes.estimator_node import EstimatorNode  # noqa: E402
-from mems_control.params import diag_or_full  # noqa: E402
+from mems_control.nodes.estimator_node import EstimatorNode, estimator_from_values  # noqa: E402
 from mems_control.setpoints import FlatSetpoint  # noqa: E402
 
 NS = 1_000_000_000
@@ -368,13 +366,7 @@ def test_adaptive_controller_hold_safe_command_within_bounds(h):
 # --------------------------------------------------------------------------------------------
 
 def twin_filter(node):
-    v = node.params.values
-    model = model_from_values('vdp_duffing', v)
-    return make_estimator(v['method'], model, tuple(v['measured']), v['dt'],
-                          Q=diag_or_full('Q', v['Q'], 4), R=diag_or_full('R', v['R'], 2),
-                          W=diag_or_full('W', v['W'], 4), theta=v['theta'],
-                          P0=diag_or_full('P0', v['P0'], 4), x0=v['initial_estimate'],
-                          substeps=v['substeps'])
+    return estimator_from_values('vdp_duffing', node.params.values)
 
 
 def y_at(k):

@@ -25,6 +25,9 @@ def build_parser():
                      'figures) in the run folder')
     run.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
                      help='storage of the recorded bag (default mcap)')
+    run.add_argument('--offline', action='store_true', help='the same loop without ROS '
+                     '(no nodes, no topics, no bag): metrics.json only, at the speed of the '
+                     'numerics (lockstep only)')
     sub.add_parser('scenarios', help='list the scenarios in config/')
     _add_bag_commands(sub)
     from mems_control.bench import add_arguments as add_bench_arguments

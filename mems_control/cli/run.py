@@ -319,10 +319,29 @@ def format_summary(metrics, out_dir=None):
     return '\n'.join(lines)
 
 
+def run_offline_to(params, out_dir):
+    """`mems run --offline`: `offline.run_offline`, with params.yaml and metrics.json in
+    `out_dir`."""
+    from mems_control.offline import run_offline
+    metrics, data = run_offline(params)
+    os.makedirs(out_dir, exist_ok=True)
+    with open(os.path.join(out_dir, 'params.yaml'), 'w', encoding='utf-8') as fh:
+        yaml.safe_dump(params, fh, sort_keys=False)
+    with open(os.path.join(out_dir, 'metrics.json'), 'w', encoding='utf-8') as fh:
+        json.dump(metrics, fh, indent=2)
+    return metrics, data
+
+
 def cmd_run(args):
+    if getattr(args, 'offline', False) and args.realtime:
+        raise ValueError('--offline runs in lockstep: it cannot be --realtime')
     params = prepare_params(args.scenario, args.duration, args.realtime, args.set)
     name = os.path.splitext(os.path.basename(args.scenario))[0]
     out = args.out or os.path.join('runs', f'{name}-{time.strftime("%Y%m%d-%H%M%S")}')
+    if getattr(args, 'offline', False):
+        metrics, _ = run_offline_to(params, out)
+        print(format_summary(metrics, out))
+        return 0 if metrics['finite'] else 1
     metrics, _ = run_closed_loop(params, out, executor=args.executor,
                                  record=not getattr(args, 'no_record', False),
                                  storage=getattr(args, 'storage', None) or 'mcap')

@@ -119,6 +119,24 @@ def reference_from_values(v):
     return Reference.from_dict({f: v[f'reference.{f}'] for f in REFERENCE_FIELDS})
 
 
+def controller_from_values(model_name, v):
+    """The controller of a full set of controller parameter values (ValueError if invalid):
+    what the node builds at start-up, and `mems run --offline`."""
+    if v['method'] == 'adaptive_fuzzy':
+        return actuator_methods.build_controller(v)
+    model = model_from_values(model_name, v)
+    return HInfController(model, FlatSetpoint(model, reference_from_values(v)),
+                          validate_weight_matrix(v['Q'], model.n), v['r'], v['rho'],
+                          v['method'], v['feedforward'], v['u_max'], v['ff_gate'],
+                          slew_rate=v['slew_rate'])
+
+
+def controller_specs(model_name, method):
+    """The parameter specs of the controller for `method`."""
+    return adaptive_fuzzy_params(model_name) if method == 'adaptive_fuzzy' else (
+        controller_params(model_name))
+
+
 class ControllerNode(LoopNode):
     """ROS wrapper of `HInfController`."""
 
@@ -135,8 +153,7 @@ class ControllerNode(LoopNode):
             raise ConfigError(f'controller method {self.method!r} does not apply to model '
                               f'{self.model_name!r}: the coupled MEMS takes hinf or lqr, the '
                               'microactuator adaptive_fuzzy')
-        specs = (adaptive_fuzzy_params if self.adaptive else controller_params)(self.model_name)
-        v = self.declare_params(specs, self._apply)
+        v = self.declare_params(controller_specs(self.model_name, self.method), self._apply)
         self.state_names = MODELS[self.model_name].state_names
         estimate_names = actuator_methods.ESTIMATE_NAMES if self.adaptive else self.state_names
         self.tick_time = 0.0
@@ -166,20 +183,15 @@ class ControllerNode(LoopNode):
         self.announce_ready(f'{self.method} on state_estimate -> voltage_command')
 
     def _apply(self, v):
+        if self.ctrl is None:
+            self.ctrl = controller_from_values(self.model_name, v)
+            return
         if self.adaptive:
-            if self.ctrl is None:
-                self.ctrl = actuator_methods.build_controller(v)
-            else:
-                actuator_methods.update_controller(self.ctrl, v)
+            actuator_methods.update_controller(self.ctrl, v)
             return
         model = model_from_values(self.model_name, v)
         setpoint = FlatSetpoint(model, reference_from_values(v))
         Q = validate_weight_matrix(v['Q'], model.n)
-        if self.ctrl is None:
-            self.ctrl = HInfController(model, setpoint, Q, v['r'], v['rho'], v['method'],
-                                       v['feedforward'], v['u_max'], v['ff_gate'],
-                                       slew_rate=v['slew_rate'])
-            return
         if v['method'] == 'hinf' and self.ctrl.last_x is not None:
             bound = self.ctrl.rho_min(Q=Q, r=v['r'])
             if not v['rho'] > bound.rho_min:

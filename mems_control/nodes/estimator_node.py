@@ -99,6 +99,19 @@ def estimator_params(model_name, method='hinf_kf'):
     ]
 
 
+def estimator_from_values(model_name, v):
+    """The estimator of a full set of estimator parameter values (ValueError if invalid):
+    what the node builds at start-up, and `mems run --offline`."""
+    if v['method'] not in FILTERS:
+        return actuator_methods.build_observer(v)
+    model = model_from_values(model_name, v)
+    n, m = model.n, len(v['measured'])
+    return make_estimator(
+        v['method'], model, tuple(v['measured']), v['dt'], Q=diag_or_full('Q', v['Q'], n),
+        R=diag_or_full('R', v['R'], m), W=diag_or_full('W', v['W'], n), theta=v['theta'],
+        P0=diag_or_full('P0', v['P0'], n), x0=v['initial_estimate'], substeps=v['substeps'])
+
+
 class EstimatorNode(LoopNode):
     """ROS wrapper of an estimator of `mems_control.estimators`."""
 
@@ -160,22 +173,16 @@ class EstimatorNode(LoopNode):
 
     # -- parameters -------------------------------------------------------------------------
     def _apply(self, v):
+        if self.est is None:
+            self.est = estimator_from_values(self.model_name, v)
+            return
         if self.method not in FILTERS:
-            if self.est is None:
-                self.est = actuator_methods.build_observer(v)
-            else:
-                actuator_methods.update_observer(self.est, v)
+            actuator_methods.update_observer(self.est, v)
             return
         model = model_from_values(self.model_name, v)
         n, m = model.n, len(v['measured'])
         Q, R, W = (diag_or_full('Q', v['Q'], n), diag_or_full('R', v['R'], m),
                    diag_or_full('W', v['W'], n))
-        if self.est is None:
-            self.est = make_estimator(
-                v['method'], model, tuple(v['measured']), v['dt'], Q=Q, R=R, W=W,
-                theta=v['theta'], P0=diag_or_full('P0', v['P0'], n), x0=v['initial_estimate'],
-                substeps=v['substeps'])
-            return
         est = self.est
         for name, value in (('Q', Q), ('R', R), ('W', W)):
             check = getattr(est, f'check_{name}', None)
