@@ -13,13 +13,16 @@ Sections (DESIGN.md §3.1, issue #7):
 * ``compiled`` — each caller of a numba kernel (`mems_sim.jit`) against the same call on
   its plain numpy/Python path: plant RK4 period, H∞ KF step, per-tick Riccati solve,
   controller compute;
-* ``lockstep`` — closed-loop steps per second in one process: the ROS-free loop (compiled
-  kernels against their plain path, and that against the generic numpy RK4), and through the topics (`mems run`'s `LoopSession`, no
-  recording) with the full computation against the same loop doing trivial work;
+* ``lockstep`` — closed-loop steps per second in one process: the offline loop (`mems run
+  --offline`: compiled kernels against their plain path, and that against the generic numpy
+  RK4); through the topics (`mems run`'s `LoopSession`, no recording) with the full
+  computation against the same loop doing trivial work; and the messaging floor of those
+  topics in plain rclpy (`bench_messaging_floor`), which with the offline compute bounds
+  the rate through the topics;
 * ``realtime`` — plant, estimator and controller as three processes, realtime plant at
   250/500/1000 Hz: achieved rate, ticks answered before the next tick, sense→actuate latency
   (the plant's `stats_file`), CPU and RSS per node; EventsExecutor against
-  SingleThreadedExecutor;
+  SingleThreadedExecutor; the 1 kHz EventsExecutor run `--repeats` times (median judged);
 * ``soak`` (``--soak SECONDS``) — one long 1 kHz realtime run sampling RSS: growth per node.
 
 Run as `mems bench [--json FILE] [--quick]` or `python -m mems_control.bench`. Nothing here
@@ -115,34 +118,9 @@ def build_core(scenario='vdp_duffing', duration=None, overrides=()):
 
 def core_objects(params):
     """(PlantSimulator, estimator, HInfController, steps) from a merged parameter dict,
-    built as the nodes build them."""
-    from mems_control.controllers.hinf import HInfController
-    from mems_control.estimators import make_estimator
-    from mems_control.nodes.controller_node import reference_from_values, reference_params
-    from mems_control.params import diag_or_full
-    from mems_control.setpoints import FlatSetpoint
-    from mems_sim.models import make_model
-    from mems_sim.simulator import PlantSimulator
-    p, e, c = (params[n]['ros__parameters'] for n in ('plant', 'estimator', 'controller'))
-    keys = ('gamma1', 'gamma2', 'Omega', 'k', 'delta', 'nu')
-    model = make_model('vdp_duffing', {k: p[k] for k in keys if k in p},
-                       input_mode=p.get('input_mode', 'voltage'))
-    sim = PlantSimulator(model, p['initial_state'], p['dt'], p.get('substeps', 10),
-                         p.get('measured'), p.get('sigma_w', 0.0), p.get('sigma_v', 0.0),
-                         p.get('dropout', 0.0), p.get('seed', 0))
-    n, m = model.n, len(e['measured'])
-    est = make_estimator(e['method'], model, tuple(e['measured']), e['dt'],
-                         Q=diag_or_full('Q', e['Q'], n), R=diag_or_full('R', e['R'], m),
-                         W=diag_or_full('W', e['W'], n), theta=e['theta'],
-                         P0=diag_or_full('P0', e['P0'], n), x0=e['initial_estimate'],
-                         substeps=e.get('substeps', 10))
-    ref = {prm.name: prm.default for prm in reference_params()}
-    ref.update({f'reference.{k}': v for k, v in c.get('reference', {}).items()})
-    ctrl = HInfController(model, FlatSetpoint(model, reference_from_values(ref)), c['Q'],
-                          c['r'], c['rho'], c['method'], c['feedforward'], c['u_max'],
-                          c.get('ff_gate', 0.2))
-    steps = int(round(p['duration'] / p['dt']))
-    return sim, est, ctrl, steps
+    built as the nodes build them (`offline.loop_objects`)."""
+    from mems_control.offline import loop_objects
+    return loop_objects(params)
 
 
 # ----------------------------------------------------------------------------- riccati
@@ -476,6 +454,90 @@ def bench_lockstep_ros(duration, trivial=False, executor='events', loop='future'
             'trivial_work': trivial, 'executor': executor, 'loop': loop, 'latency': lat}
 
 
+def bench_messaging_floor(steps=20000, collector=True, reliable=True, depth=10):
+    """The loop's messaging alone, in plain rclpy: the topics, publications and deliveries of a
+    lockstep step (plant: measurement, true_state, /clock; estimator: measurement, /clock,
+    voltage_command in, state_estimate out; controller: state_estimate, /clock in,
+    voltage_command, setpoint out; with `collector`: true_state, state_estimate, setpoint,
+    voltage_command into a fourth node) with callbacks that only publish the next message
+    (prebuilt CDR bytes), on one EventsExecutor as `mems run` dispatches. No node of ours
+    can step faster through these topics; with the compute of the offline loop added, this
+    bounds the lockstep rate through the topics from above."""
+    import rclpy
+    from rclpy.qos import QoSProfile
+    from rclpy.task import Future
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    from mems_control import fast_io
+    from mems_control.nodes.runtime import make_executor
+    from mems_control.ros_io import loop_qos
+    qos = loop_qos(reliable, depth)
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    try:
+        names = ('plant', 'estimator', 'controller', 'collector')
+        nodes = {n: rclpy.create_node(f'floor_{n}', context=ctx) for n in names}
+        P, E, C, K = (nodes[n] for n in names)
+        y, x = fast_io.writer(('x1', 'x3'))(0, [0.1, 0.2]), fast_io.writer(
+            ('x1', 'x2', 'x3', 'x4'))(0, [0.1] * 4)
+        u, clk = fast_io.writer(('voltage',), 'effort')(0, [0.5]), fast_io.encode_clock(0)
+        pub = {t: fast_io.publish_function(nd.create_publisher(
+                   JointState if t != '/clock' else Clock, t, qos))
+               for nd, t in ((P, 'measurement'), (P, 'true_state'), (P, '/clock'),
+                             (E, 'state_estimate'), (C, 'voltage_command'), (C, 'setpoint'))}
+        done, count = Future(), [0]
+
+        def sample():
+            pub['measurement'](y)
+            pub['true_state'](x)
+            pub['/clock'](clk)
+
+        def on_command(_):
+            count[0] += 1
+            if count[0] >= steps:
+                if not done.done():
+                    done.set_result(True)
+                return
+            sample()
+
+        def on_estimate(_):
+            pub['voltage_command'](u)
+            pub['setpoint'](x)
+        subs = [(P, JointState, 'voltage_command', on_command),
+                (E, JointState, 'measurement', lambda _: pub['state_estimate'](x)),
+                (E, JointState, 'voltage_command', lambda _: None),
+                (E, Clock, '/clock', lambda _: None),
+                (C, JointState, 'state_estimate', on_estimate),
+                (C, Clock, '/clock', lambda _: None)]
+        if collector:
+            subs += [(K, JointState, t, lambda _: None) for t in (
+                'true_state', 'state_estimate', 'setpoint', 'voltage_command')]
+        for nd, kind, topic, cb in subs:
+            nd.create_subscription(kind, topic, cb, QoSProfile(depth=1000) if nd is K else qos,
+                                   raw=True)
+        ex = make_executor('events', ctx)
+        for nd in nodes.values():
+            ex.add_node(nd)
+        want = {'measurement': 1, 'state_estimate': 1 + collector, 'voltage_command':
+                2 + collector, 'true_state': int(collector), 'setpoint': int(collector)}
+        end = time.monotonic() + 30.0
+        while time.monotonic() < end and not all(
+                P.count_subscribers(t) >= n for t, n in want.items()):
+            ex.spin_once(timeout_sec=0.01)
+        t0 = time.perf_counter()
+        sample()
+        while not done.done() and time.perf_counter() - t0 < 120.0:
+            ex.spin_until_future_complete(done, timeout_sec=1.0)
+        wall = time.perf_counter() - t0
+        for nd in nodes.values():
+            nd.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+    return {'steps': count[0], 'wall_s': wall, 'steps_per_s': count[0] / wall,
+            'collector': collector, 'us_per_step': wall / max(count[0], 1) * 1e6}
+
+
 # ----------------------------------------------------------------------------- realtime
 def _proc_sample(pid):
     """(cpu seconds, rss kB) of a live process from /proc, or None."""
@@ -691,8 +753,12 @@ def machine_info():
 
 
 def run_bench(quick=False, realtime=True, rates=REALTIME_RATES, seconds=None, soak=0.0,
-              baseline_executor='single', reliable=False, qos_depth=1, domain=None, log=None):
-    """Every section; returns the JSON-able result (with `targets`)."""
+              baseline_executor='single', reliable=False, qos_depth=1, domain=None, log=None,
+              repeats=3):
+    """Every section; returns the JSON-able result (with `targets`). The 1 kHz EventsExecutor
+    run, the one the targets judge, is repeated `repeats` times (its in-time fraction varies
+    by a few tenths of a percent from run to run on a shared machine): the targets take the
+    median run."""
     log = log or (lambda msg: None)
     res = {'quick': quick, 'machine': machine_info()}
     duration = 2.0 if quick else 40.0
@@ -733,19 +799,34 @@ def run_bench(quick=False, realtime=True, rates=REALTIME_RATES, seconds=None, so
     res['lockstep']['ros_full'] = bench_lockstep_ros(ros_d)
     res['lockstep']['ros_trivial'] = bench_lockstep_ros(ros_d, trivial=True)
     res['lockstep']['ros_full_spin_once'] = bench_lockstep_ros(ros_d, loop='spin_once')
+    log('the messaging floor of those topics ...')
+    floor_steps = 2000 if quick else 20000
+    res['lockstep']['floor'] = bench_messaging_floor(floor_steps, collector=True)
+    res['lockstep']['floor_loop_only'] = bench_messaging_floor(floor_steps, collector=False)
     res['realtime'] = []
     if realtime:
         secs = seconds or (1.5 if quick else 6.0)
         for rate in (rates[:1] if quick else rates):
             for ex in (('events',) if quick else ('events', baseline_executor)):
-                log(f'realtime, 3 processes, {rate:g} Hz, {ex} executor ...')
-                res['realtime'].append(bench_realtime(rate, secs, ex, reliable, qos_depth,
-                                                      domain=domain))
+                runs = repeats if (rate == 1000.0 and ex == 'events') else 1
+                for i in range(runs):
+                    log(f'realtime, 3 processes, {rate:g} Hz, {ex} executor'
+                        + (f' (run {i + 1} of {runs})' if runs > 1 else '') + ' ...')
+                    res['realtime'].append(bench_realtime(rate, secs, ex, reliable,
+                                                          qos_depth, domain=domain))
     if soak:
         log(f'soak: {soak:g} s at 1 kHz ...')
         res['soak'] = bench_soak(soak, reliable=reliable, qos_depth=qos_depth, domain=domain)
     res['targets'] = targets(res)
     return res
+
+
+def median_realtime(runs, rate, executor):
+    """The run of that rate and executor with the median in-time fraction (the lower middle
+    one of an even number), or None."""
+    same = sorted((r for r in runs if r['rate_hz'] == rate and r['executor'] == executor),
+                  key=lambda r: r['in_time_fraction'] or 0.0)
+    return same[(len(same) - 1) // 2] if same else None
 
 
 def targets(res):
@@ -759,15 +840,18 @@ def targets(res):
                                'met': ric['max_rel_residual'] <= TARGETS['riccati_residual']}
     out['riccati_psd'] = {'value': f"{ric['n_psd_verified']}/{ric['n_ok']}",
                           'target': 'all', 'met': ric['n_psd_verified'] == ric['n_ok']}
-    core = res['lockstep']['core_fast']['steps_per_s']
-    ros = res['lockstep']['ros_full']['steps_per_s']
+    ls = res['lockstep']
+    core = ls['core_fast']['steps_per_s']
+    ros = ls['ros_full']['steps_per_s']
     t = TARGETS['lockstep_steps_per_s']
-    out['lockstep_core_steps_per_s'] = {'value': core, 'target': t, 'met': core >= t}
-    out['lockstep_ros_steps_per_s'] = {'value': ros, 'target': t, 'met': ros >= t}
-    rt = [r for r in res.get('realtime', ())
-          if r['rate_hz'] == 1000.0 and r['executor'] == 'events']
+    out['lockstep_offline_steps_per_s'] = {'value': core, 'target': t, 'met': core >= t}
+    out['lockstep_topics_steps_per_s'] = {'value': ros, 'target': t, 'met': ros >= t}
+    if 'floor' in ls:      # the floor's time per step plus the offline loop's: an upper bound
+        bound = 1.0 / (1.0 / ls['floor']['steps_per_s'] + 1.0 / core)
+        out['lockstep_topics_upper_bound'] = {'value': bound, 'target': t, 'met': bound >= t}
+    rt = median_realtime(res.get('realtime', ()), 1000.0, 'events')
     if rt:
-        r = rt[0]
+        r = rt
         p99 = r['latency']['p99_us']
         out['realtime_1khz_in_time'] = {'value': r['in_time_fraction'],
                                         'target': TARGETS['realtime_in_time'],
@@ -839,9 +923,9 @@ def format_table(res):
     lines.append('')
     ls = res['lockstep']
     lines.append(f"{'lockstep, one process (steps/s)':<44}{'project':>18}{'baseline':>18}")
-    lines.append(f"{'ROS-free loop: compiled | plain kernels':<44}"
+    lines.append(f"{'offline (mems run --offline): compiled | plain':<44}"
                  f"{ls['core_fast']['steps_per_s']:>18.0f}{ls['core_plain']['steps_per_s']:>18.0f}")
-    lines.append(f"{'ROS-free loop: plain | generic numpy RK4':<44}"
+    lines.append(f"{'offline: plain | generic numpy RK4':<44}"
                  f"{ls['core_plain']['steps_per_s']:>18.0f}{ls['core_generic']['steps_per_s']:>18.0f}")
     lines.append(f"{'through the topics: full | trivial work':<44}"
                  f"{ls['ros_full']['steps_per_s']:>18.0f}{ls['ros_trivial']['steps_per_s']:>18.0f}")
@@ -849,6 +933,14 @@ def format_table(res):
         lines.append(f"{'through the topics: future | spin_once loop':<44}"
                      f"{ls['ros_full']['steps_per_s']:>18.0f}"
                      f"{ls['ros_full_spin_once']['steps_per_s']:>18.0f}")
+    if 'floor' in ls:
+        lines.append(f"{'messaging floor, no work: mems run | 3 nodes':<44}"
+                     f"{ls['floor']['steps_per_s']:>18.0f}"
+                     f"{ls['floor_loop_only']['steps_per_s']:>18.0f}")
+        bound = 1.0 / (1.0 / ls['floor']['steps_per_s'] + 1.0 / ls['core_fast']['steps_per_s'])
+        lines.append(f"  floor {ls['floor']['us_per_step']:.0f} us + offline compute "
+                     f"{1e6 / ls['core_fast']['steps_per_s']:.0f} us a step: at most "
+                     f"{bound:.0f} steps/s through these topics")
     if res.get('realtime'):
         lines.append('')
         lines.append('realtime, three processes (qos: '
@@ -869,6 +961,15 @@ def format_table(res):
                          f"{_f(None if it is None else 100 * it, '.1f'):>8}%"
                          f"{_f(lat['p50_us'], '.0f'):>8}{_f(lat['p99_us'], '.0f'):>8}"
                          f"{_f(lat['max_us'], '.0f'):>8}  {cpu:<22}{rss:<22}")
+        same = [r for r in res['realtime'] if r['rate_hz'] == 1000.0
+                and r['executor'] == 'events']
+        if len(same) > 1:
+            lines.append(f"  1000 Hz events, {len(same)} runs: in time "
+                         + ' / '.join(_f(100 * (r['in_time_fraction'] or 0), '.2f')
+                                      for r in same)
+                         + ' %, p99 ' + ' / '.join(_f(r['latency']['p99_us'], '.0f')
+                                                   for r in same)
+                         + ' us (targets: the median run)')
     if 'soak' in res:
         lines.append('')
         lines.append(format_soak(res['soak']))
@@ -924,6 +1025,9 @@ def add_arguments(parser):
                         help='realtime plant rates in Hz (default 250 500 1000)')
     parser.add_argument('--seconds', type=float,
                         help='wall seconds per realtime run (default 6; quick 1.5)')
+    parser.add_argument('--repeats', type=int, default=3,
+                        help='runs of the 1 kHz EventsExecutor configuration (default 3; the '
+                        'targets take the median run)')
     parser.add_argument('--soak', type=float, default=0.0, metavar='SECONDS',
                         help='also a long 1 kHz realtime run sampling RSS (e.g. 300)')
     parser.add_argument('--reliable', action='store_true',
@@ -944,7 +1048,7 @@ def cmd_bench(args):
     res = run_bench(quick=args.quick, realtime=not args.no_realtime, rates=tuple(args.rates),
                     seconds=args.seconds, soak=args.soak, reliable=args.reliable,
                     qos_depth=args.qos_depth, baseline_executor=args.baseline_executor,
-                    domain=args.domain, log=log)
+                    domain=args.domain, log=log, repeats=max(1, args.repeats))
     print(format_table(res))
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as fh:

@@ -35,8 +35,11 @@ def test_mems_bench_quick_writes_the_table_and_valid_json(tmp_path):
     assert res['kf_step']['max_abs_difference_fast_vs_generic'] == 0.0
     assert res['controller_tick']['pertick']['median_us'] > 0
     ls = res['lockstep']
-    for key in ('core_fast', 'core_generic', 'ros_full', 'ros_trivial', 'ros_full_spin_once'):
+    for key in ('core_fast', 'core_generic', 'ros_full', 'ros_trivial', 'ros_full_spin_once',
+                'floor', 'floor_loop_only'):
         assert ls[key]['steps_per_s'] > 0 and ls[key]['steps'] > 0, key
+    assert ls['floor']['steps'] == ls['floor_loop_only']['steps'] == 2000
+    assert 'messaging floor' in proc.stdout
     (rt,) = res['realtime']
     assert rt['ticks'] > 0 and rt['achieved_rate_hz'] > 0
     assert rt['latency']['count'] > 0 and rt['latency']['p99_us'] is not None
@@ -45,8 +48,22 @@ def test_mems_bench_quick_writes_the_table_and_valid_json(tmp_path):
     for node in rt['nodes'].values():
         assert node['rss_max_kb'] > 0 and node['cpu_fraction'] is not None
     for name in ('riccati_speedup', 'riccati_residual', 'riccati_psd',
-                 'lockstep_core_steps_per_s', 'lockstep_ros_steps_per_s'):
+                 'lockstep_offline_steps_per_s', 'lockstep_topics_steps_per_s',
+                 'lockstep_topics_upper_bound'):
         assert set(res['targets'][name]) == {'value', 'target', 'met'}, name
+    bound = res['targets']['lockstep_topics_upper_bound']['value']
+    assert bound < min(ls['floor']['steps_per_s'], ls['core_fast']['steps_per_s'])
+
+
+def test_targets_take_the_median_of_the_repeated_1khz_runs():
+    from mems_control.bench import median_realtime
+    runs = [{'rate_hz': 1000.0, 'executor': 'events', 'in_time_fraction': f, 'id': i}
+            for i, f in enumerate((0.991, 0.985, 0.995))]
+    runs.append({'rate_hz': 1000.0, 'executor': 'single', 'in_time_fraction': 0.01, 'id': 9})
+    runs.append({'rate_hz': 250.0, 'executor': 'events', 'in_time_fraction': 1.0, 'id': 8})
+    assert median_realtime(runs, 1000.0, 'events')['id'] == 0
+    assert median_realtime(runs[:2], 1000.0, 'events')['id'] == 1       # the lower middle
+    assert median_realtime(runs, 500.0, 'events') is None
 
 
 def test_plant_stats_file_and_latency_diagnostics(tmp_path):
