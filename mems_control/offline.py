@@ -13,29 +13,35 @@ import time
 
 from mems_control.closed_loop import run_loop
 from mems_control.metrics import run_metrics
-from mems_control.params import resolve_values
+from mems_control.params import ConfigError, resolve_values
+from mems_sim.models import MODELS
 
 
 def loop_objects(params):
     """(PlantSimulator, estimator, controller, steps) of a merged parameter dict (the
     sections `plant`, `estimator`, `controller` of `cli.run.prepare_params`)."""
-    from mems_control.nodes.controller_node import controller_from_values, controller_specs
-    from mems_control.nodes.estimator_node import estimator_from_values, estimator_params
+    from mems_control.nodes import controller_node as cn, estimator_node as en
     from mems_sim.plant_node import plant_params, simulator_from_values
     given = {n: params[n]['ros__parameters'] for n in ('plant', 'estimator', 'controller')}
     model_name = given['plant'].get('model', 'vdp_duffing')
-    default_ctrl = 'adaptive_fuzzy' if model_name == 'microactuator' else 'hinf'
-    default_est = 'flatness_observer' if model_name == 'microactuator' else 'hinf_kf'
+    if model_name not in MODELS:
+        raise ConfigError(f'unknown model {model_name!r}: expected one of {sorted(MODELS)}')
+    for node, section in given.items():      # as each node reads its `model`
+        if section.get('model', 'vdp_duffing') != model_name:
+            raise ConfigError(f'node {node!r} has model {section.get("model")!r}, the plant '
+                              f'{model_name!r}')
+    est_method = en.check_method(model_name, given['estimator'].get('method',
+                                                                    en.DEFAULT_METHOD))
+    ctrl_method = cn.check_method(model_name, given['controller'].get('method',
+                                                                      cn.DEFAULT_METHOD))
     p = resolve_values(plant_params(model_name), given['plant'], 'plant')
-    e = resolve_values(estimator_params(model_name, given['estimator'].get('method',
-                                                                           default_est)),
-                       given['estimator'], 'estimator')
-    c = resolve_values(controller_specs(model_name, given['controller'].get('method',
-                                                                           default_ctrl)),
-                       given['controller'], 'controller')
+    e = resolve_values(en.estimator_params(model_name, est_method), given['estimator'],
+                       'estimator')
+    c = resolve_values(cn.controller_specs(model_name, ctrl_method), given['controller'],
+                       'controller')
     sim = simulator_from_values(model_name, p)
-    est = estimator_from_values(model_name, e)
-    ctrl = controller_from_values(model_name, c)
+    est = en.estimator_from_values(model_name, e)
+    ctrl = cn.controller_from_values(model_name, c)
     if hasattr(ctrl, 'attach'):       # the adaptive law reads the flat estimate in process
         ctrl.attach(est)
     if not p['duration'] > 0:

@@ -131,6 +131,18 @@ def controller_from_values(model_name, v):
                           slew_rate=v['slew_rate'])
 
 
+DEFAULT_METHOD = 'hinf'
+
+
+def check_method(model_name, method):
+    """`method` if it is a control law for `model_name`, else ConfigError."""
+    if (method == 'adaptive_fuzzy') != (model_name == 'microactuator'):
+        raise ConfigError(f'controller method {method!r} does not apply to model '
+                          f'{model_name!r}: the coupled MEMS takes hinf or lqr, the '
+                          'microactuator adaptive_fuzzy')
+    return method
+
+
 def controller_specs(model_name, method):
     """The parameter specs of the controller for `method`."""
     return adaptive_fuzzy_params(model_name) if method == 'adaptive_fuzzy' else (
@@ -147,12 +159,8 @@ class ControllerNode(LoopNode):
         self.ctrl = None
         self.rho_min_value = math.nan
         self.hamiltonian_rho_min = math.nan
-        self.method = self.override('method', 'hinf')
+        self.method = check_method(self.model_name, self.override('method', DEFAULT_METHOD))
         self.adaptive = self.method == 'adaptive_fuzzy'
-        if self.adaptive != (self.model_name == 'microactuator'):
-            raise ConfigError(f'controller method {self.method!r} does not apply to model '
-                              f'{self.model_name!r}: the coupled MEMS takes hinf or lqr, the '
-                              'microactuator adaptive_fuzzy')
         v = self.declare_params(controller_specs(self.model_name, self.method), self._apply)
         self.state_names = MODELS[self.model_name].state_names
         estimate_names = actuator_methods.ESTIMATE_NAMES if self.adaptive else self.state_names

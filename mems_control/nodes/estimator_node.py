@@ -99,6 +99,19 @@ def estimator_params(model_name, method='hinf_kf'):
     ]
 
 
+DEFAULT_METHOD = 'hinf_kf'
+
+
+def check_method(model_name, method):
+    """`method` if it is an estimator for `model_name`, else ConfigError."""
+    if method not in ESTIMATORS:
+        raise ConfigError(f'unknown estimator method {method!r}: expected one of '
+                          f'{sorted(ESTIMATORS)}')
+    if method == 'flatness_observer' and model_name != 'microactuator':
+        raise ConfigError('method flatness_observer is for the microactuator model')
+    return method
+
+
 def estimator_from_values(model_name, v):
     """The estimator of a full set of estimator parameter values (ValueError if invalid):
     what the node builds at start-up, and `mems run --offline`."""
@@ -120,12 +133,7 @@ class EstimatorNode(LoopNode):
     def __init__(self, node_name='estimator', **kwargs):
         super().__init__(node_name, **kwargs)
         self.est = None
-        self.method = self.override('method', 'hinf_kf')
-        if self.method not in ESTIMATORS:
-            raise ConfigError(f'unknown estimator method {self.method!r}: expected one of '
-                              f'{sorted(ESTIMATORS)}')
-        if self.method == 'flatness_observer' and self.model_name != 'microactuator':
-            raise ConfigError('method flatness_observer is for the microactuator model')
+        self.method = check_method(self.model_name, self.override('method', DEFAULT_METHOD))
         v = self.declare_params(estimator_params(self.model_name, self.method), self._apply)
         if self.method in FILTERS:
             self.state_names = self.est.model.state_names
