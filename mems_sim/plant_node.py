@@ -8,9 +8,10 @@ Sample k: the measurement (unless dropped), true_state, then /clock, all stamped
 Modes: `lockstep` publishes sample k, waits for the command whose stamp equals sample k's,
 then steps (after `lockstep_timeout` wall seconds it holds the last command, counts a miss and
 steps anyway; a watch timer every eighth of the timeout checks the wait: a one-shot timer
-cancelled and reset every sample cost ~30 µs a step in the EventsExecutor). It waits for every sample, dropped or not: the estimator answers a dropped
-one with a prediction (its /clock is the cue), as `closed_loop.run_loop` steps the estimator
-with y = None. `realtime` steps on a wall timer at `rate` Hz with the latest command.
+cancelled and reset every sample cost ~30 µs a step in the EventsExecutor). It waits for
+every sample, dropped or not: the estimator answers a dropped one with a prediction (its
+/clock is the cue), as `closed_loop.run_loop` steps the estimator with y = None.
+`realtime` steps on a wall timer at `rate` Hz with the latest command.
 
 Either way the last valid command is held while none comes; more than `hold_warn_periods`
 samples without one is reported (`holding`, level WARN, /diagnostics at once on the change).
@@ -77,13 +78,19 @@ def plant_params(model_name):
     ]
 
 
-def simulator_from_values(model_name, v):
-    """The `PlantSimulator` of a full set of plant parameter values (ValueError if invalid):
-    what the node builds at start-up, and `mems run --offline`."""
+def _plant_model(model_name, v):
+    """The model of a candidate set of plant values, its disturbance_bias checked."""
     model = model_from_values(model_name, v)
     if len(v['disturbance_bias']) != model.n:
         raise ValueError(f'disturbance_bias needs {model.n} values, got '
                          f'{len(v["disturbance_bias"])}')
+    return model
+
+
+def simulator_from_values(model_name, v):
+    """The `PlantSimulator` of a full set of plant parameter values (ValueError if invalid):
+    what the node builds at start-up, and `mems run --offline`."""
+    model = _plant_model(model_name, v)
     return PlantSimulator(model, v['initial_state'], v['dt'], v['substeps'], v['measured'],
                           v['sigma_w'], v['sigma_v'], v['dropout'], v['seed'],
                           v['disturbance_bias'])
@@ -145,10 +152,7 @@ class PlantNode(LoopNode):
         if self.sim is None:
             self.sim = simulator_from_values(self.model_name, v)
             return
-        model = model_from_values(self.model_name, v)
-        if len(v['disturbance_bias']) != model.n:
-            raise ValueError(f'disturbance_bias needs {model.n} values, got '
-                             f'{len(v["disturbance_bias"])}')
+        model = _plant_model(self.model_name, v)
         sim = self.sim
         sim.model, sim.dt, sim.substeps = model, v['dt'], v['substeps']
         sim.noise.sigma_w, sim.noise.sigma_v = v['sigma_w'], v['sigma_v']
