@@ -209,7 +209,8 @@ def linearized_closed_loop(zeta, r_e, x_eq, g_hat, cfg=None):
     static voltage u0; the controller u = (1/ĝ)(−f̂ − Kᵀê − (1/r)|p_1n| ẽ1) and
     f̂' = γ_f |p_1n| ‖φ(x_eq, 0, 0)‖² ẽ1 (the f-law projected on the local φ).
     """
-    from mems_control.controllers.adaptive_fuzzy import _as_matrix, _solve_p2
+    from mems_control.controllers.adaptive_fuzzy import _solve_p2
+    from mems_control.weights import weight_matrix
     from mems_control.controllers.fuzzy import TSFuzzyBasis
     from mems_control.estimators.flatness_observer import A_CHAIN, B_CHAIN, C_CHAIN
 
@@ -217,7 +218,7 @@ def linearized_closed_loop(zeta, r_e, x_eq, g_hat, cfg=None):
     c = cfg['controller']
     K = feedback_gain(cfg['gains']['K_poles'])
     K_o = observer_gain(cfg['gains']['Ko_poles'])
-    P2, _, _ = _solve_p2(K_o, _as_matrix('Q2', c['Q2']), c['r'], c['rho'])
+    P2, _, _ = _solve_p2(K_o, weight_matrix('Q2', c['Q2'], 3), c['r'], c['rho'])
     w = abs(P2[0, 2])
     phi = TSFuzzyBasis(c['centers'], c['spreads'])(np.array([x_eq, 0.0, 0.0]))
     k_i = c['gamma_f'] * w * float(phi @ phi)

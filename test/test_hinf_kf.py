@@ -479,3 +479,39 @@ def test_predict_ahead_gives_bit_identical_steps_and_is_dropped_when_stale():
         assert np.array_equal(ref.P, ahead.P) and np.array_equal(ref.P_prior, ahead.P_prior)
     assert ref.diagnostics() == ahead.diagnostics()
     assert used > 100 and len(updates_in_step) == started - used
+
+
+def test_one_weight_check_for_filters_and_controllers():
+    """`weights.weight_matrix` shapes and checks every weight the same way: a scalar, n
+    diagonal entries, n² row-major entries or n×n; refused (with the reason) when asymmetric,
+    not positive definite, non-finite or of another size; the H∞ controller's Q and the
+    adaptive controller's Q1/Q2 go through it too."""
+    from mems_control.controllers.adaptive_fuzzy import AdaptiveFuzzyController
+    from mems_control.controllers.hinf import HInfController
+    from mems_control.actuator_loop import DEFAULTS, make_reference
+    from mems_control.estimators.flatness_observer import feedback_gain, observer_gain
+    from mems_control.setpoints import FlatSetpoint, Reference
+    from mems_control.weights import weight_matrix
+    M = np.array([[2.0, 0.5], [0.5, 1.0]])
+    for given in (M, M.ravel(), M.tolist()):
+        assert np.array_equal(weight_matrix('Q', given, 2), M)
+    assert np.array_equal(weight_matrix('Q', 3.0, 2), 3.0 * np.eye(2))
+    assert np.array_equal(weight_matrix('Q', [1.0, 2.0], 2), np.diag([1.0, 2.0]))
+    for bad, words in (([[1.0, 0.5], [0.0, 1.0]], 'symmetric'),
+                       ([[1.0, 2.0], [2.0, 1.0]], 'positive definite'),
+                       ([1.0, np.nan], 'finite'), ([1.0, 2.0, 3.0], '2 diagonal entries'),
+                       ('abc', 'numeric')):
+        with pytest.raises(ValueError, match=words):
+            weight_matrix('Q', bad, 2)
+    assert np.array_equal(weight_matrix('P', np.diag([1.0, 0.0]), 2, allow_psd=True),
+                          np.diag([1.0, 0.0]))
+    model = VdpDuffing()
+    sp = FlatSetpoint(model, Reference('sines', 0.0, [0.5], [0.5], [0.0]))
+    with pytest.raises(ValueError, match='Q must be symmetric'):
+        HInfController(model, sp, np.triu(np.ones((4, 4))) + np.eye(4))
+    assert np.array_equal(HInfController(model, sp, 2.0).Q, 2.0 * np.eye(4))   # a scalar too
+    K = feedback_gain(DEFAULTS['gains']['K_poles'])
+    K_o = observer_gain(DEFAULTS['gains']['Ko_poles'])
+    cfg = dict(DEFAULTS['controller'], Q1=np.triu(np.ones((3, 3))) + np.eye(3))
+    with pytest.raises(ValueError, match='Q1 must be symmetric'):   # was symmetrized silently
+        AdaptiveFuzzyController.from_config(make_reference(DEFAULTS), K, K_o, cfg)

@@ -26,7 +26,8 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from mems_control.controllers.command_guard import SlewRateLimit, safe_value  # noqa: E402
-from mems_control.controllers.hinf import HInfController, validate_weight_matrix  # noqa: E402
+from mems_control.controllers.hinf import HInfController  # noqa: E402
+from mems_control.weights import weight_matrix  # noqa: E402
 from mems_control.nodes import actuator_methods  # noqa: E402
 from mems_control.nodes.base import FUTURE_PERIODS  # noqa: E402
 from mems_control.nodes.base import model_from_values  # noqa: E402
@@ -187,7 +188,7 @@ def vdp_controller(slew_rate=0.0):
     v = {p.name: p.default for p in controller_params('vdp_duffing')}
     model = model_from_values('vdp_duffing', v)
     return HInfController(model, FlatSetpoint(model, reference_from_values(v)),
-                          validate_weight_matrix(v['Q'], 4), v['r'], v['rho'], v['method'],
+                          weight_matrix('Q', v['Q'], 4), v['r'], v['rho'], v['method'],
                           v['feedforward'], v['u_max'], v['ff_gate'], slew_rate=slew_rate)
 
 

@@ -96,22 +96,9 @@ from mems_control.estimators.flatness_observer import (A_CHAIN, B_CHAIN, C_CHAIN
                                                       ESTIMATE_NAMES, FlatnessObserver,
                                                       flat_from_state)
 from mems_control.reference_filter import ReferenceFilter
+from mems_control.weights import weight_matrix
 
 RESIDUAL_TOL = 1e-9
-
-
-def _as_matrix(name, Q, n=3):
-    Q = np.asarray(Q, dtype=float)
-    if Q.ndim == 0:
-        Q = float(Q) * np.eye(n)
-    elif Q.ndim == 1:
-        Q = np.diag(Q)
-    if Q.shape != (n, n) or not np.all(np.isfinite(Q)):
-        raise ValueError(f'{name} must be a scalar, {n} diagonal entries or {n}x{n}')
-    Q = 0.5 * (Q + Q.T)
-    if np.min(np.linalg.eigvalsh(Q)) <= 0.0:
-        raise ValueError(f'{name} must be positive definite')
-    return Q
 
 
 def care_residual(A, B, Q, P, r, rho):
@@ -244,8 +231,8 @@ class AdaptiveFuzzyController:
             z = float(cur['zeta_hat'])
             if not (math.isfinite(z) and z >= 0.0):
                 raise ValueError(f'zeta_hat must be finite and >= 0, got {z}')
-        Q1 = _as_matrix('Q1', cur['Q1'])
-        Q2 = _as_matrix('Q2', cur['Q2'])
+        Q1 = weight_matrix('Q1', cur['Q1'], 3)
+        Q2 = weight_matrix('Q2', cur['Q2'], 3)
         slew_rate = SlewRateLimit.check_rate(cur['slew_rate'])
         key = (tuple(K), tuple(K_o), Q1.tobytes(), Q2.tobytes(), cur['r'], cur['rho'])
         if key != getattr(self, '_riccati_key', None):

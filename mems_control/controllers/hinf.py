@@ -23,26 +23,9 @@ import numpy as np
 
 from mems_control.controllers.command_guard import SlewRateLimit
 from mems_control.riccati import PerTickRiccatiSolver, rho_min
+from mems_control.weights import weight_matrix
 
 METHODS = ('hinf', 'lqr')
-
-
-def validate_weight_matrix(Q, n, name='Q'):
-    """Q as n diagonal entries or n² row-major entries → symmetric positive definite n×n."""
-    arr = np.asarray(Q, dtype=float).ravel()
-    if arr.size == n:
-        M = np.diag(arr)
-    elif arr.size == n * n:
-        M = arr.reshape(n, n)
-    else:
-        raise ValueError(f'{name} needs {n} diagonal or {n * n} full entries, got {arr.size}')
-    if not np.all(np.isfinite(M)):
-        raise ValueError(f'{name} must be finite')
-    if not np.allclose(M, M.T, rtol=0, atol=1e-12 * max(1.0, np.abs(M).max())):
-        raise ValueError(f'{name} must be symmetric')
-    if np.linalg.eigvalsh(M).min() <= 0.0:
-        raise ValueError(f'{name} must be positive definite')
-    return M
 
 
 class HInfController:
@@ -57,7 +40,7 @@ class HInfController:
         self.solver = solver or PerTickRiccatiSolver(trust_fast_infeasible=True)
         self.method = None
         self.set_method(method)
-        self.Q = validate_weight_matrix(np.ones(model.n) if Q is None else Q, model.n)
+        self.Q = weight_matrix('Q', np.ones(model.n) if Q is None else Q, model.n)
         self.r = self._positive('r', r)
         self.rho = self._positive('rho', rho)
         self.feedforward = bool(feedforward)

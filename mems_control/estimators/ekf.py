@@ -10,7 +10,8 @@ common signature; θ must be 0 (use 'hinf_kf' for θ > 0).
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from mems_control.estimators.hinf_kf import _FilterBase, check_matrix, propagate
+from mems_control.estimators.hinf_kf import _FilterBase, propagate
+from mems_control.weights import weight_matrix
 
 
 class _RK4EKF(ExtendedKalmanFilter):
@@ -38,7 +39,7 @@ class FilterpyEKF(_FilterBase):
                  substeps=10, transition='rk4'):
         super().__init__(model, measured, Ts, Q, R, P0, x0, substeps, transition)
         if W is not None:
-            check_matrix('W', W, self.n)
+            weight_matrix('W', W, self.n)
         if theta != 0.0:
             raise ValueError(f"the EKF is the theta = 0 filter, got theta={theta}; "
                              "use method 'hinf_kf' for theta > 0")
@@ -65,11 +66,11 @@ class FilterpyEKF(_FilterBase):
         return self.kf.P.copy()
 
     def set_Q(self, Q):
-        self._Q = check_matrix('Q', Q, self.n)
+        self._Q = weight_matrix('Q', Q, self.n)
         self.kf.Q = self._Q.copy()
 
     def set_R(self, R):
-        self._R = check_matrix('R', R, self.m)
+        self._R = weight_matrix('R', R, self.m)
         self.kf.R = self._R.copy()
 
     def check_theta(self, theta):

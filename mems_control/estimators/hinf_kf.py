@@ -40,6 +40,7 @@ import scipy.linalg
 from scipy.linalg.lapack import dpotrf, dtrtri
 
 from mems_control.estimators.hinf_kf_kernels import covariance_time_update, measurement_update
+from mems_control.weights import weight_matrix
 from mems_sim import jit
 from mems_sim.models.params import check_finite as check_scalar  # the one number check
 from mems_sim.integrate import integrate_period
@@ -48,41 +49,6 @@ TRANSITIONS = ('rk4', 'expm')
 
 
 # ----------------------------------------------------------------------------- helpers
-def check_matrix(name, value, n, allow_psd=False):
-    """`value` as a symmetric positive definite n×n array, or ValueError with the reason.
-
-    Accepts a scalar s (→ s·I), a length-n vector (→ diag) or an n×n (or n² flat) array.
-    """
-    try:
-        a = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f'{name} must be numeric, got {value!r}') from None
-    if a.ndim == 0:
-        a = float(a) * np.eye(n)
-    elif a.ndim == 1 and a.size == n:
-        a = np.diag(a)
-    elif a.ndim == 1 and a.size == n * n:
-        a = a.reshape(n, n)
-    if a.shape != (n, n):
-        raise ValueError(f'{name} must be {n}x{n} (or a scalar / {n} diagonal entries), '
-                         f'got shape {a.shape}')
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f'{name} must be finite')
-    scale = max(1.0, float(np.max(np.abs(a))))
-    if np.max(np.abs(a - a.T)) > 1e-12 * scale:
-        raise ValueError(f'{name} must be symmetric')
-    a = 0.5 * (a + a.T)
-    if allow_psd:
-        if np.min(np.linalg.eigvalsh(a)) < -1e-12 * scale:
-            raise ValueError(f'{name} must be positive semi-definite')
-    else:
-        try:
-            np.linalg.cholesky(a)
-        except np.linalg.LinAlgError:
-            raise ValueError(f'{name} must be positive definite') from None
-    return a
-
-
 def selection(model, measured):
     """(indices, C) for the measured state names; C is the m×n selection matrix."""
     measured = tuple(measured or getattr(model, 'default_measured', ()))
@@ -175,9 +141,9 @@ class _FilterBase:
         if transition not in TRANSITIONS:
             raise ValueError(f'transition must be one of {TRANSITIONS}, got {transition!r}')
         self.transition = transition
-        self._Q = check_matrix('Q', Q, n)
-        self._R = check_matrix('R', R, self.m)
-        self._P0 = check_matrix('P0', np.eye(n) if P0 is None else P0, n)
+        self._Q = weight_matrix('Q', Q, n)
+        self._R = weight_matrix('R', R, self.m)
+        self._P0 = weight_matrix('P0', np.eye(n) if P0 is None else P0, n)
         self._x0 = self._check_x('x0', np.zeros(n) if x0 is None else x0)
         self.steps = 0
         self.updates_skipped = 0
@@ -225,15 +191,15 @@ class _FilterBase:
         if x0 is not None:
             self._x0 = self._check_x('x0', x0)
         if P0 is not None:
-            self._P0 = check_matrix('P0', P0, self.n)
+            self._P0 = weight_matrix('P0', P0, self.n)
         self._x_prior, self._P_prior = self._x0.copy(), self._P0.copy()
         self._started = False
 
     @staticmethod
     def _ok(name, value, size):
-        """(ok, reason) of `check_matrix`: size×size symmetric positive definite."""
+        """(ok, reason) of `weights.weight_matrix`: size×size symmetric positive definite."""
         try:
-            check_matrix(name, value, size)
+            weight_matrix(name, value, size)
         except ValueError as e:
             return False, str(e)
         return True, ''
@@ -256,7 +222,7 @@ class HInfinityKalmanFilter(_FilterBase):
     def __init__(self, model, measured, Ts, Q, R, W=None, theta=0.0, P0=None, x0=None,
                  substeps=10, transition='rk4'):
         super().__init__(model, measured, Ts, Q, R, P0, x0, substeps, transition)
-        self._W = check_matrix('W', np.eye(self.n) if W is None else W, self.n)
+        self._W = weight_matrix('W', np.eye(self.n) if W is None else W, self.n)
         self._set_R_cache()
         self.theta_fallbacks = 0
         self.covariance_repairs = 0
@@ -333,10 +299,10 @@ class HInfinityKalmanFilter(_FilterBase):
         self._theta = float(theta)
 
     def set_Q(self, Q):
-        self._Q = check_matrix('Q', Q, self.n)
+        self._Q = weight_matrix('Q', Q, self.n)
 
     def set_R(self, R):
-        self._R = check_matrix('R', R, self.m)
+        self._R = weight_matrix('R', R, self.m)
         self._set_R_cache()
 
     def check_W(self, W):
@@ -344,7 +310,7 @@ class HInfinityKalmanFilter(_FilterBase):
         return self._ok('W', W, self.n)
 
     def set_W(self, W):
-        self._W = check_matrix('W', W, self.n)
+        self._W = weight_matrix('W', W, self.n)
 
     # -- recursion
     def _chol_prior(self, P_prior, count=False):

@@ -35,7 +35,7 @@ import numpy as np
 from sensor_msgs.msg import JointState
 
 from mems_control.controllers.command_guard import SAFE_MODES, safe_value
-from mems_control.controllers.hinf import METHODS, HInfController, validate_weight_matrix
+from mems_control.controllers.hinf import METHODS, HInfController
 from mems_control.nodes import actuator_methods
 from mems_control.nodes.base import (ERROR, OK, WARN, LoopNode, loop_io_specs,
                                       model_from_values, model_param_specs)
@@ -44,6 +44,7 @@ from mems_control.params import ConfigError, Param
 from mems_control import fast_io
 from mems_control.ros_io import InputRejected
 from mems_control.setpoints import REFERENCE_KINDS, FlatSetpoint, Reference
+from mems_control.weights import weight_matrix
 from mems_sim.models import MODELS
 
 PACE_WAIT = 0.05   # s: the ρ_min worker's longest wait for a tick
@@ -126,7 +127,7 @@ def controller_from_values(model_name, v):
         return actuator_methods.build_controller(v)
     model = model_from_values(model_name, v)
     return HInfController(model, FlatSetpoint(model, reference_from_values(v)),
-                          validate_weight_matrix(v['Q'], model.n), v['r'], v['rho'],
+                          weight_matrix('Q', v['Q'], model.n), v['r'], v['rho'],
                           v['method'], v['feedforward'], v['u_max'], v['ff_gate'],
                           slew_rate=v['slew_rate'])
 
@@ -199,7 +200,7 @@ class ControllerNode(LoopNode):
             return
         model = model_from_values(self.model_name, v)
         setpoint = FlatSetpoint(model, reference_from_values(v))
-        Q = validate_weight_matrix(v['Q'], model.n)
+        Q = weight_matrix('Q', v['Q'], model.n)
         if v['method'] == 'hinf' and self.ctrl.last_x is not None:
             bound = self.ctrl.rho_min(Q=Q, r=v['r'])
             if not v['rho'] > bound.rho_min:
