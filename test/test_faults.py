@@ -257,13 +257,18 @@ def test_estimator_killed_controller_goes_safe_then_recovers(loop):
     safe_before = int(lis.diags('controller')[-1].values['safe_entries'])
     kill_wall = loop.kill('estimator')
     loop.spin_for(0.3)                       # in-flight estimates arrive
-    t_last = max(s.t_ns for s in lis.estimates)
+    t_seen = max(s.t_ns for s in lis.estimates)
 
     def safe_seen():
-        return (sum(c.t_ns > t_last for c in lis.commands) >= 50
+        return (sum(c.t_ns > t_seen for c in lis.commands) >= 50
                 and any(flag(d, 'safe_state') for d in lis.diags('controller', kill_wall)))
     loop.spin_until(safe_seen, 30.0, 'safe commands and safe_state after the kill')
     loop.spin_for(max(0.0, OUTAGE - (time.monotonic() - kill_wall)))
+    # the last estimate the controller used: the last one heard here, or a later one that the
+    # dying estimator's write got to the controller and not to this listener (seen once in
+    # CI): its command is the last one that is not the watchdog's 0 V
+    t_last = max([t_seen] + [c.t_ns for c in lis.commands if c.value != 0.0])
+    assert (t_last - t_seen) // DT_NS <= 2, (t_last - t_seen) // DT_NS
     restart_wall = loop.start('estimator')
     # the loop closes again with the first command computed from a fresh estimate (not 0 V;
     # the listener may discover the new estimator later than the controller does)
