@@ -387,19 +387,35 @@ def check_plant(h):
 
 class Clock_:
     """The /clock as a node follows it: the latest accepted stamp, its positive increments
-    (the node's period is one of them), resets when it goes back."""
+    (the node's period is one of them), resets when it goes back; a tick far ahead refused
+    (`future`) and held: the next tick past it confirms the jump (the increments start
+    anew), one behind it drops it."""
 
     def __init__(self):
         self.latest = None
         self.increments = []
+        self.held = None
 
     def tick(self, d):
         """Account /clock delivery `d`; True if it was a reset."""
         if d.reason is not None:
             assert d.after['resets'] == d.before['resets']
+            if d.reason == 'future':
+                s = stamp_of('/clock', as_message(d.payload, Clock))
+                assert self.future(s), (s, self.latest, self.increments)
+                assert self.held is None or s <= self.held, 'a tick past a held one is taken'
+                self.held = s
             return False
         s = stamp_of('/clock', as_message(d.payload, Clock))
         assert s != self.latest, 'a repeated /clock must be refused as a duplicate'
+        held, self.held = self.held, None
+        if held is not None and s > held:        # the clock jumped: taken, period anew
+            self.increments = [s - held]
+            self.latest = s
+            assert d.after['resets'] == d.before['resets']
+            return False
+        assert not self.future(s, strict=False), ('a far-ahead tick must be held', s,
+                                                  self.latest, self.increments)
         back = self.latest is not None and s < self.latest
         if self.latest is not None and s > self.latest:
             self.increments.append(s - self.latest)
@@ -783,6 +799,30 @@ def test_worst_case_measurements_and_commands_to_the_estimator(harnesses):
     cmd = worst_cases(('voltage',), 'effort', PERIOD, 0, None)
     cmd = [(p, None if r in STAMP_REASONS else r) for p, r in cmd]
     run_cases(h, '/voltage_command', cmd)
+
+
+def test_far_ahead_clock_tick_is_held_until_the_next_tick(harnesses):
+    """A stray far-future /clock (one bad stamp) is refused as `future` and dropped when the
+    next real tick comes behind it: no reset, the loop goes on. A real jump ahead is taken
+    at the tick that follows it, with the period measured anew."""
+    for kind, topic, names in (('estimator', '/measurement', ('x1', 'x3')),
+                               ('controller', '/state_estimate', STATE_NAMES)):
+        h = harnesses(kind)
+        node = h.new_node()
+        far = 10 ** 6 * NS
+        jump = 2 * PERIOD + 100 * PERIOD
+        ticks = [(0, None), (PERIOD, None), (2 * PERIOD, None), (far, 'future'),
+                 (3 * PERIOD, None), (jump, 'future'), (jump + 2 * PERIOD, None),
+                 (jump + 3 * PERIOD, None)]
+        for stamp, _ in ticks:
+            h.send('/clock', clock(*split_ns(stamp)))
+        assert [d.reason for d in h.deliveries] == [r for _, r in ticks], kind
+        assert node.clock_resets == 0 and node.clock_ns == jump + 3 * PERIOD
+        assert node.period_ns == PERIOD              # min of 2·PERIOD (the jump's) and PERIOD
+        h.send(topic, joint_state(names, 'position', [0.1] * len(names),
+                                  *split_ns(jump + 4 * PERIOD)))
+        assert h.deliveries[-1].reason is None        # the gate follows the jumped clock
+        check_example(h)
 
 
 def test_worst_case_clock_ticks(harnesses):

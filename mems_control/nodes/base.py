@@ -7,7 +7,10 @@ smallest of the last PERIOD_WINDOW positive increments between consecutive stamp
 one, unless /clock messages were lost), refuses samples stamped more than
 `FUTURE_PERIODS` periods after it (`check_future`, reason `future`) and treats a clock that
 goes back as a restarted plant: `on_clock_reset` (stamp gate and state back to the start,
-counted as `clock_resets`). A restarted plant's first measurement reaches a node before the
+counted as `clock_resets`). A /clock itself more than FUTURE_PERIODS periods ahead is held and
+refused (`future`) until the next tick shows whether the clock jumped (the tick follows it:
+taken, the period measured anew) or it was a stray stamp (the tick is behind it: dropped; a
+stray far-future tick adopted at once made the next real tick look like a restart). A restarted plant's first measurement reaches a node before the
 /clock that reveals the restart, so it is rejected as stale; one such sample is kept
 (`keep_stale`) and taken as the first sample after the reset if the clock jumps back to its
 stamp (`on_restart_sample`).
@@ -84,6 +87,7 @@ class LoopNode(Node):
         self._increments = collections.deque(maxlen=PERIOD_WINDOW)
         self._follows_clock = False
         self._kept_stale = None       # (stamp_ns, sample) of the last stale sample
+        self._clock_jump = None       # a far-ahead /clock stamp, held until the next tick
         self._fast_publishers = {}    # attribute -> publisher (bind_publish)
         self._diagnostics_due = False  # a periodic /diagnostics waits for the next gap
         self._ticking = False         # a tick was answered since the last period
@@ -138,12 +142,24 @@ class LoopNode(Node):
             t_ns = fast_io.read_clock(msg)
             if t_ns == self.clock_ns:
                 raise InputRejected('duplicate', f'clock stamp {t_ns} again')
+            jump, self._clock_jump = self._clock_jump, None
+            confirmed = jump is not None and t_ns > jump
+            if (not confirmed and self.period_ns and self.clock_ns is not None
+                    and t_ns > self.clock_ns + FUTURE_PERIODS * self.period_ns):
+                self._clock_jump = t_ns
+                raise InputRejected('future', f'clock stamp {t_ns} more than {FUTURE_PERIODS} '
+                                    f'periods after {self.clock_ns}: taken once the next '
+                                    'tick follows it')
         except InputRejected as exc:
             self.rejections.reject('/clock', exc)
             return
         last, kept = self.clock_ns, self._kept_stale
         self.clock_ns, self._kept_stale = t_ns, None
-        if last is not None and t_ns < last:
+        if confirmed:                    # the clock did jump ahead: its period starts anew
+            self._increments.clear()
+            self._increments.append(t_ns - jump)
+            self.period_ns = t_ns - jump
+        elif last is not None and t_ns < last:
             self.clock_resets += 1
             self.get_logger().info(f'/clock went back from {last * 1e-9:.6f} to '
                                    f'{t_ns * 1e-9:.6f}: plant restarted, {self.component} '
