@@ -129,6 +129,25 @@ class LoopNode(Node):
         if stamp_ns < last:
             raise InputRejected('stale', f'stamp {stamp_ns} older than {last}')
 
+    def gated_sample(self, topic, read, msg, newest_ns):
+        """(stamp_ns, values) of a loop sample (`read(msg)`) newer than `newest_ns` and not
+        `future`; else None, the refusal counted under `topic` (a stale one kept: a
+        restarted plant's first sample, `keep_stale`)."""
+        try:
+            t_ns, values = read(msg)
+        except InputRejected as exc:
+            self.rejections.reject(topic, exc)
+            return None
+        try:
+            self.check_stamp(t_ns, newest_ns)
+            self.check_future(t_ns)
+        except InputRejected as exc:
+            self.rejections.reject(topic, exc)
+            if exc.reason == 'stale':
+                self.keep_stale(t_ns, values)
+            return None
+        return t_ns, values
+
     # -- /clock -----------------------------------------------------------------------------
     def follow_clock(self):
         """Subscribe the plant's /clock with the loop QoS: reliable by default, since a lost

@@ -42,7 +42,6 @@ from mems_control.nodes.base import (ERROR, OK, WARN, LoopNode, loop_io_specs,
 from mems_control.nodes.runtime import main_for
 from mems_control.params import ConfigError, Param
 from mems_control import fast_io
-from mems_control.ros_io import InputRejected
 from mems_control.setpoints import REFERENCE_KINDS, FlatSetpoint, Reference
 from mems_control.weights import weight_matrix
 from mems_sim.models import MODELS
@@ -214,20 +213,10 @@ class ControllerNode(LoopNode):
         c.slew.rate = v['slew_rate']
 
     def _on_estimate(self, msg):
-        try:
-            t_ns, x_hat = self._read_est(msg)
-        except InputRejected as exc:
-            self.rejections.reject('state_estimate', exc)
-            return
-        try:
-            self.check_stamp(t_ns, -1 if self.last_estimate_ns is None else self.last_estimate_ns)
-            self.check_future(t_ns)
-        except InputRejected as exc:
-            self.rejections.reject('state_estimate', exc)
-            if exc.reason == 'stale':
-                self.keep_stale(t_ns, x_hat)
-            return
-        self._estimate(t_ns, x_hat)
+        sample = self.gated_sample('state_estimate', self._read_est, msg,
+                                   -1 if self.last_estimate_ns is None else self.last_estimate_ns)
+        if sample is not None:
+            self._estimate(*sample)
 
     def on_restart_sample(self, t_ns, x_hat):
         self._estimate(t_ns, x_hat)

@@ -232,19 +232,10 @@ class EstimatorNode(LoopNode):
                 pass                     # the step itself will meet and report it
 
     def _on_measurement(self, msg):
-        try:
-            t_ns, y = self._read_meas(msg)
-        except InputRejected as exc:
-            self.rejections.reject('measurement', exc)
+        sample = self.gated_sample('measurement', self._read_meas, msg, self._newest_ns())
+        if sample is None:
             return
-        try:
-            self.check_stamp(t_ns, newest_ns=self._newest_ns())
-            self.check_future(t_ns)
-        except InputRejected as exc:
-            self.rejections.reject('measurement', exc)
-            if exc.reason == 'stale':
-                self.keep_stale(t_ns, y)
-            return
+        t_ns, y = sample
         if self.lost_at is not None:
             if t_ns == self.lost_at:
                 self._cancel_loss()
