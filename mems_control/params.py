@@ -109,6 +109,15 @@ def _number(name, value):
     return v
 
 
+def _refuse_unknown(known, given, where):
+    """ConfigError naming the parameters of `given` that node `where` does not declare
+    (rclpy's own `use_sim_time` aside)."""
+    unknown = sorted(k for k in given if k not in known and k != 'use_sim_time')
+    if unknown:
+        raise ConfigError(f'unknown parameter(s) for node {where!r}: {", ".join(unknown)}; '
+                          f'known: {", ".join(sorted(known))}')
+
+
 def resolve_values(specs, given, where):
     """The values a node declares, without a node: each spec's value in `given` (a
     parameter-file section, nested mappings as dotted names) or its default, checked by
@@ -122,11 +131,7 @@ def resolve_values(specs, given, where):
             else:
                 flat[f'{prefix}{key}'] = value
     walk(given or {}, '')
-    known = {p.name: p for p in specs}
-    unknown = sorted(k for k in flat if k not in known and k != 'use_sim_time')
-    if unknown:
-        raise ConfigError(f'unknown parameter(s) for node {where!r}: {", ".join(unknown)}; '
-                          f'known: {", ".join(sorted(known))}')
+    _refuse_unknown({p.name for p in specs}, flat, where)
     try:
         return {p.name: p.coerce(flat.get(p.name, p.default)) for p in specs}
     except ValueError as exc:
@@ -142,10 +147,7 @@ class ParameterSet:
         self.apply = apply
         self._attempts = self._accepted = 0
         overrides = getattr(node, '_parameter_overrides', {}) or {}
-        unknown = sorted(k for k in overrides if k not in self.specs and k != 'use_sim_time')
-        if unknown:
-            raise ConfigError(f'unknown parameter(s) for node {node.get_name()!r}: '
-                              f'{", ".join(unknown)}; known: {", ".join(sorted(self.specs))}')
+        _refuse_unknown(self.specs, overrides, node.get_name())
         values = {}
         try:
             for p in specs:
