@@ -112,15 +112,9 @@ def closed_loop_trajectory(duration=40.0, scenario='vdp_duffing'):
 def build_core(scenario='vdp_duffing', duration=None, overrides=()):
     """(merged params, (PlantSimulator, estimator, HInfController, steps)) of a scenario."""
     from mems_control.cli.run import prepare_params
-    params = prepare_params(scenario, duration, overrides=overrides)
-    return params, core_objects(params)
-
-
-def core_objects(params):
-    """(PlantSimulator, estimator, HInfController, steps) from a merged parameter dict,
-    built as the nodes build them (`offline.loop_objects`)."""
     from mems_control.offline import loop_objects
-    return loop_objects(params)
+    params = prepare_params(scenario, duration, overrides=overrides)
+    return params, loop_objects(params)
 
 
 # ----------------------------------------------------------------------------- riccati
@@ -251,10 +245,11 @@ class ScipyTickSolver:
 def bench_controller_tick(traj, n_ticks=None):
     """The controller node's tick without the executor: setpoint, Jacobian, per-tick solve,
     gain (6.112), the command and setpoint JointState messages; per-tick solver vs scipy."""
+    from mems_control.offline import loop_objects
     from mems_control.ros_io import joint_state
     params = traj['params']
-    fast = core_objects(params)[2]
-    base = core_objects(params)[2]
+    fast = loop_objects(params)[2]
+    base = loop_objects(params)[2]
     base.solver = ScipyTickSolver()
     names = fast.model.state_names
     t_all, xh = traj['t'], traj['x_hat']
@@ -290,10 +285,11 @@ def bench_kf_step(traj, n_steps=None):
     commands of `traj`, interleaved."""
     import mems_sim.integrate as integ
     from mems_control.estimators import make_estimator
+    from mems_control.offline import loop_objects
     from mems_control.params import diag_or_full
     params = traj['params']
-    fast = core_objects(params)[1]
-    base = core_objects(params)[1]
+    fast = loop_objects(params)[1]
+    base = loop_objects(params)[1]
     e = params['estimator']['ros__parameters']
     n, m = 4, len(e['measured'])
     ekf = make_estimator('ekf', base.model, tuple(e['measured']), e['dt'],
@@ -355,12 +351,13 @@ def bench_compiled(traj, n_ticks=None):
     the plant's RK4 period (`integrate_period` with the disturbance), the H∞ KF step, the
     per-tick Riccati solve and the controller's `compute`. µs median/p99 per side, the ratio
     of the medians, and the largest difference seen (x, x̂, P, u)."""
+    from mems_control.offline import loop_objects
     from mems_control.riccati import PerTickRiccatiSolver
     from mems_sim import jit
     from mems_sim.integrate import integrate_period
     params = traj['params']
     p = params['plant']['ros__parameters']
-    objs = [core_objects(params) for _ in range(2)]          # [compiled, plain]
+    objs = [loop_objects(params) for _ in range(2)]          # [compiled, plain]
     solvers = [PerTickRiccatiSolver(), PerTickRiccatiSolver()]
     model = objs[0][0].model
     ctl = objs[0][2]

@@ -32,3 +32,14 @@ def run_metrics(names, t, x, x_hat, x_d, u, infeasible_ticks=0, rejected_inputs=
     if extra:
         out.update(extra)
     return out
+
+
+def json_values(d):
+    """A diagnostics mapping for metrics.json: numpy scalars as Python numbers, anything that
+    is not a number, string, bool or None as its str."""
+    out = {}
+    for k, v in d.items():
+        if hasattr(v, 'item'):
+            v = v.item()
+        out[k] = v if isinstance(v, (int, float, str, bool)) or v is None else str(v)
+    return out

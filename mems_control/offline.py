@@ -12,7 +12,7 @@ over a topic.
 import time
 
 from mems_control.closed_loop import run_loop
-from mems_control.metrics import run_metrics
+from mems_control.metrics import json_values, run_metrics
 from mems_control.params import ConfigError, resolve_values
 from mems_sim.models import MODELS
 
@@ -63,14 +63,9 @@ def run_offline(params):
         contact=out['stop'] == 'contact',
         extra={'stop_reason': out['stop'] or 'duration', 'command_misses': 0,
                'missing_commands': 0,
-               'estimator_diagnostics': _jsonable(est.diagnostics()),
-               'controller_diagnostics': _jsonable(ctrl.diagnostics()),
+               'estimator_diagnostics': json_values(est.diagnostics()),
+               'controller_diagnostics': json_values(ctrl.diagnostics()),
                'wall_time_s': wall, 'steps_per_second': n / wall if wall > 0 else None,
                'mode': 'offline'})
     data = {k: out[k] for k in ('t', 'x', 'x_hat', 'x_d', 'u')}
     return metrics, data
-
-
-def _jsonable(d):
-    from mems_control.cli.run import _jsonable as jsonable
-    return jsonable(d)

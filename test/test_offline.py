@@ -53,10 +53,16 @@ def test_offline_objects_take_the_declared_defaults_and_the_scenario_values():
     ('controller.no_such_gain=1.0', 'unknown parameter(s) for node \'controller\': no_such'),
     ('estimator.theta=-1.0', 'theta must be >= 0'),
     ('plant.dt="fast"', 'dt must be a number'),
-    ('controller.reference.kind=sawtooth', "reference.kind must be one of")])
+    ('controller.reference.kind=sawtooth', "reference.kind must be one of"),
+    ('controller.method=adaptive_fuzzy', 'does not apply to model'),
+    ('estimator.method=flatness_observer', 'is for the microactuator model'),
+    ('estimator.method=particle', 'unknown estimator method'),
+    ('controller.model=microactuator', "has model 'microactuator'"),
+    ('*.model=gyroscope', "unknown model 'gyroscope'")])
 def test_offline_refuses_what_the_nodes_refuse(override, words):
+    """Parameters, methods and models the nodes refuse: a ConfigError with the reason."""
     params = prepare_params('vdp_duffing', 1.0, overrides=[override])
-    with pytest.raises((ConfigError, ValueError)) as info:
+    with pytest.raises(ConfigError) as info:
         loop_objects(params)
     assert words in str(info.value)
 
@@ -73,16 +79,3 @@ def test_mems_run_offline_writes_metrics_and_refuses_realtime(tmp_path):
     assert 'mode: offline' in done.stdout
     bad = subprocess.run(cmd + ['--realtime'], capture_output=True, text=True, timeout=300)
     assert bad.returncode == 2 and 'cannot be --realtime' in bad.stderr
-
-
-@pytest.mark.parametrize('override,words', [
-    ('controller.method=adaptive_fuzzy', 'does not apply to model'),
-    ('estimator.method=flatness_observer', 'is for the microactuator model'),
-    ('estimator.method=particle', 'unknown estimator method'),
-    ('controller.model=microactuator', "has model 'microactuator'"),
-    ('*.model=gyroscope', "unknown model 'gyroscope'")])
-def test_offline_refuses_the_methods_and_models_the_nodes_refuse(override, words):
-    params = prepare_params('vdp_duffing', 1.0, overrides=[override])
-    with pytest.raises(ConfigError) as info:
-        loop_objects(params)
-    assert words in str(info.value)

@@ -13,7 +13,7 @@ import time
 import yaml
 
 from mems_control.config_files import load_scenario
-from mems_control.metrics import run_metrics
+from mems_control.metrics import json_values, run_metrics
 from mems_control.nodes.runtime import StopFlag, make_executor
 
 
@@ -224,8 +224,8 @@ class LoopSession:
             extra={'stop_reason': 'interrupted' if interrupted else plant.finish_reason,
                    'command_misses': plant.misses,
                    'missing_commands': estimator.missing_commands,
-                   'estimator_diagnostics': _jsonable(estimator.est.diagnostics()),
-                   'controller_diagnostics': _jsonable(ctrl.diagnostics()),
+                   'estimator_diagnostics': json_values(estimator.est.diagnostics()),
+                   'controller_diagnostics': json_values(ctrl.diagnostics()),
                    'wall_time_s': wall,
                    'steps_per_second': data['t'].size / wall if wall else None,
                    'mode': plant.params.values['mode']})
@@ -291,15 +291,6 @@ def _connected(plant, estimator, controller, collector, extra=0):
             and controller.pub_sp.get_subscription_count() >= 1 + extra
             and plant.pub_true.get_subscription_count() >= 1 + extra
             and (not extra or plant.pub_clock.get_subscription_count() >= extra))
-
-
-def _jsonable(d):
-    out = {}
-    for k, v in d.items():
-        if hasattr(v, 'item'):
-            v = v.item()
-        out[k] = v if isinstance(v, (int, float, str, bool)) or v is None else str(v)
-    return out
 
 
 def format_summary(metrics, out_dir=None):
