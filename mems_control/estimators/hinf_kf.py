@@ -243,6 +243,7 @@ class HInfinityKalmanFilter(_FilterBase):
         self._P = self._P0.copy()
         self.last_innovation = np.zeros(self.m)
         self.last_theta_ok = True
+        self._ahead = None            # the next step's prior, by `predict_ahead`
 
     @property
     def x(self):
@@ -392,7 +393,7 @@ class HInfinityKalmanFilter(_FilterBase):
 
     def _prior_ahead(self, t, u):
         """The prior `predict_ahead` made for (t, u), if still valid; None otherwise."""
-        ahead, self._ahead = getattr(self, '_ahead', None), None
+        ahead, self._ahead = self._ahead, None
         if ahead is None:
             return None
         at, au, x, P, Q, model, Ts, substeps, x_prior, P_prior, events = ahead

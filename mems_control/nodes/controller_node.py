@@ -178,7 +178,6 @@ class ControllerNode(LoopNode):
         self._write_sp = fast_io.writer(self.state_names)
         self.bind_publish('_publish_cmd', self.pub_cmd)
         self.bind_publish('_publish_sp', self.pub_sp)
-        self._prepare_setpoint = not self.adaptive      # FlatSetpoint.prepare
         self._read_est = fast_io.reader(estimate_names)
         self.create_subscription(JointState, 'state_estimate', self._on_estimate, self.qos,
                                  raw=fast_io.raw())
@@ -232,7 +231,7 @@ class ControllerNode(LoopNode):
             self._publish_cmd(self._write_cmd(t_ns, (u,)))
             self.tick_time = time.perf_counter() - t0
             self._publish_sp(self._write_sp(t_ns, self.ctrl.last_setpoint))
-            if self.period_ns and self._prepare_setpoint:   # the next tick's, in the gap
+            if self.period_ns and not self.adaptive:   # the next tick's setpoint, in the gap
                 self.ctrl.setpoint.prepare((t_ns + self.period_ns) * 1e-9)
             self.tick_done()
             if self._tick_gap is not None:      # a ρ_min worker waits for this gap
