@@ -467,7 +467,7 @@ def bench_messaging_floor(steps=20000, collector=True, reliable=True, depth=10):
     from sensor_msgs.msg import JointState
 
     from mems_control import fast_io
-    from mems_control.nodes.runtime import make_executor
+    from mems_control.nodes.runtime import close_ros, make_executor
     from mems_control.ros_io import loop_qos
     qos = loop_qos(reliable, depth)
     ctx = rclpy.context.Context()
@@ -527,10 +527,10 @@ def bench_messaging_floor(steps=20000, collector=True, reliable=True, depth=10):
         while not done.done() and time.perf_counter() - t0 < 120.0:
             ex.spin_until_future_complete(done, timeout_sec=1.0)
         wall = time.perf_counter() - t0
-        for nd in nodes.values():
-            nd.destroy_node()
+        close_ros(ex, nodes.values(), ctx)
     finally:
-        rclpy.shutdown(context=ctx)
+        if ctx.ok():
+            rclpy.shutdown(context=ctx)
     return {'steps': count[0], 'wall_s': wall, 'steps_per_s': count[0] / wall,
             'collector': collector, 'us_per_step': wall / max(count[0], 1) * 1e6}
 
@@ -587,12 +587,8 @@ class DiagnosticsListener:
             self.executor.spin_once(timeout_sec=min(left, 0.05))
 
     def close(self):
-        import rclpy
-        self.executor.remove_node(self.node)
-        self.node.destroy_node()
-        self.executor.shutdown()
-        if self.ctx.ok():
-            rclpy.shutdown(context=self.ctx)
+        from mems_control.nodes.runtime import close_ros
+        close_ros(self.executor, [self.node], self.ctx)
 
 
 def _diagnostic_value(text):

@@ -42,6 +42,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from test_hinf_loop import TRACKING_BOUND  # noqa: E402
 
 from mems_control.config_files import load_scenario, resolve_scenario  # noqa: E402
+from mems_control.nodes.runtime import close_ros  # noqa: E402
 from mems_control.setpoints import Reference  # noqa: E402
 
 pytestmark = pytest.mark.faults
@@ -153,11 +154,7 @@ class Listener:
         return [d for d in self.diagnostics if d.component == component and d.wall >= since_wall]
 
     def close(self):
-        self.executor.remove_node(self.node)
-        self.node.destroy_node()
-        self.executor.shutdown()
-        if self.ctx.ok():
-            rclpy.shutdown(context=self.ctx)
+        close_ros(self.executor, [self.node], self.ctx)
 
 
 class FaultLoop:

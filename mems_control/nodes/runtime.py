@@ -96,6 +96,18 @@ def spin_until_finished(executor, node, stop, context, watch_period=0.05):
         node.destroy_timer(timer)
 
 
+def close_ros(executor, nodes, context):
+    """Remove `nodes` from `executor` and destroy them, then shut the executor and `context`
+    down (a listener's or a benchmark's own context)."""
+    import rclpy
+    for nd in nodes:
+        executor.remove_node(nd)
+        nd.destroy_node()
+    executor.shutdown()
+    if context.ok():
+        rclpy.shutdown(context=context)
+
+
 def freeze_heap():
     """Collect once, then move every object made so far (rclpy, numpy, scipy, numba: ~10^6
     objects) out of the collector's reach (`gc.freeze`): a full collection over them took
