@@ -25,11 +25,11 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'mems_plant = mems_sim.plant_node:main',
-            'mems_estimator = mems_control.nodes.estimator_node:main',
-            'mems_controller = mems_control.nodes.controller_node:main',
-            'mems_recorder = mems_control.nodes.recorder_node:main',
-            'mems = mems_control.cli.main:main',
+            'mems_plant = mems_control.ros.plant_node:main',
+            'mems_estimator = mems_control.ros.estimator_node:main',
+            'mems_controller = mems_control.ros.controller_node:main',
+            'mems_recorder = mems_control.ros.recorder_node:main',
+            'mems = mems_control.tools.cli.main:main',
         ],
     },
 )

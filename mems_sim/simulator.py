@@ -1,6 +1,6 @@
 """Plant simulator: a device model, RK4 between samples, disturbance and a sparse noisy sensor.
 
-Plain numpy, no ROS; `mems_sim.plant_node` wraps it. Sample k is taken at t_k = t_{k−1} + dt (integer nanoseconds, so stamps match exactly);
+Plain numpy, no ROS; `mems_control.ros.plant_node` wraps it. Sample k is taken at t_k = t_{k−1} + dt (integer nanoseconds, so stamps match exactly);
 dt may change between samples.
 """
 import numpy as np

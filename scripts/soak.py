@@ -7,7 +7,7 @@ start, after the warm-up and at the end, its growth after the warm-up and its sl
 plant's deadline misses (ticks whose sample was not answered before the next tick) and
 in-time fraction, the sense→actuate latency p50/p99 (the plant's `stats_file`); the nodes'
 rejected inputs and counters from their last /diagnostics. The runner is `mems bench`'s
-(`mems_control.bench.bench_soak`). Not a test: nothing is asserted.
+(`mems_control.tools.bench.bench_soak`). Not a test: nothing is asserted.
 
     python scripts/soak.py [--minutes 10] [--rate 250] [--json FILE]
 """
@@ -19,7 +19,7 @@ import sys
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from mems_control.bench import _json_default, bench_soak, format_soak, machine_info  # noqa: E402
+from mems_control.tools.bench import _json_default, bench_soak, format_soak, machine_info  # noqa: E402
 
 
 def main(argv=None):

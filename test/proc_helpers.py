@@ -11,7 +11,7 @@ import sys
 import tempfile
 
 import ros_env
-from mems_control.bench import NODE_MODULES
+from mems_control.tools.bench import NODE_MODULES
 
 
 def yaml_value(value):

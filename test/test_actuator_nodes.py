@@ -1,6 +1,6 @@
 """The microactuator through the nodes: flatness observer + adaptive neurofuzzy controller.
 
-The lockstep ROS run must equal the ROS-free loop of `mems_control.actuator_loop` (same
+The lockstep ROS run must equal the ROS-free loop of `mems_control.loop.actuator_loop` (same
 DEFAULTS, mirrored by config/microactuator.yaml); plate contact ends the run with
 `contact: true`, never a crash; the controller receives no ζ or r_e.
 """
@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 import ros_env  # noqa: F401
-from mems_control import actuator_loop
-from mems_control.cli.run import LoopSession, prepare_params, run_closed_loop
-from mems_control.nodes.controller_node import adaptive_fuzzy_params
+from mems_control.loop import actuator_loop
+from mems_control.tools.cli.run import LoopSession, prepare_params, run_closed_loop
+from mems_control.ros.controller_node import adaptive_fuzzy_params
 
 
 def test_controller_declares_no_plant_physics():
@@ -95,7 +95,7 @@ def test_runtime_reference_change_is_validated(tmp_path):
 
 
 def test_scenario_overlays_mirror_the_core_scenarios():
-    from mems_control.actuator_loop import RE_SMALL_CONFIG, SCENARIOS
+    from mems_control.loop.actuator_loop import RE_SMALL_CONFIG, SCENARIOS
     for name, levels in SCENARIOS.items():
         params = prepare_params(f'microactuator_{name}')
         for node in ('estimator', 'controller'):

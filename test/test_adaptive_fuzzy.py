@@ -13,16 +13,16 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pytest
 
-from mems_control.actuator_loop import (DEFAULTS, RE_SMALL_CONFIG, build_estimator_controller,
+from mems_control.loop.actuator_loop import (DEFAULTS, RE_SMALL_CONFIG, build_estimator_controller,
                                         merged_config, run_case)
-from mems_control.controllers.adaptive_fuzzy import (AdaptiveFuzzyController, _solve_p2,
+from mems_control.numerics.controllers.adaptive_fuzzy import (AdaptiveFuzzyController, _solve_p2,
                                                      care_residual, solve_p1)
-from mems_control.controllers.fuzzy import (TSFuzzyBasis, clip_to_ball, project_ball,
+from mems_control.numerics.controllers.fuzzy import (TSFuzzyBasis, clip_to_ball, project_ball,
                                             projected_step)
-from mems_control.estimators.flatness_observer import (A_CHAIN, B_CHAIN, C_CHAIN,
+from mems_control.numerics.estimators.flatness_observer import (A_CHAIN, B_CHAIN, C_CHAIN,
                                                       ESTIMATE_NAMES, FlatnessObserver,
                                                       feedback_gain, observer_gain)
-from mems_control.reference_filter import ReferenceFilter, Staircase
+from mems_control.numerics.reference_filter import ReferenceFilter, Staircase
 
 CTL = DEFAULTS['controller']
 K = feedback_gain(DEFAULTS['gains']['K_poles'])
@@ -236,7 +236,7 @@ def test_three_vector_estimate_needs_flat_source():
 
 def test_controller_has_no_plant_parameters():
     import inspect
-    import mems_control.controllers.adaptive_fuzzy as af
+    import mems_control.numerics.controllers.adaptive_fuzzy as af
     params = inspect.signature(AdaptiveFuzzyController.__init__).parameters
     assert 'zeta' not in params and 'r_e' not in params
     assert 'mems_sim' not in inspect.getsource(af).split('"""', 2)[2]
@@ -293,7 +293,7 @@ def test_re_small_documented_config_no_contact(short_runs):
 
 
 def test_linearized_loop_stable_at_the_default_and_re_small_ghat():
-    from mems_control.actuator_loop import linearized_closed_loop
+    from mems_control.loop.actuator_loop import linearized_closed_loop
     g0 = CTL['theta_g0']
     g_small = RE_SMALL_CONFIG['controller']['theta_g0']
     for zeta in (0.1, 1.0, 3.0):

@@ -6,7 +6,7 @@ import subprocess
 import sys
 
 import ros_env  # noqa: F401  (isolation before rclpy starts)
-from mems_control.cli.run import LoopSession, prepare_params
+from mems_control.tools.cli.run import LoopSession, prepare_params
 
 SECTIONS = ('machine', 'riccati', 'riccati_1khz', 'controller_tick', 'kf_step', 'lockstep',
             'realtime', 'targets')
@@ -15,7 +15,7 @@ SECTIONS = ('machine', 'riccati', 'riccati_1khz', 'controller_tick', 'kf_step', 
 def test_mems_bench_quick_writes_the_table_and_valid_json(tmp_path):
     out = tmp_path / 'bench.json'
     proc = subprocess.run(
-        [sys.executable, '-m', 'mems_control.cli.main', 'bench', '--quick', '--json', str(out),
+        [sys.executable, '-m', 'mems_control.tools.cli.main', 'bench', '--quick', '--json', str(out),
          '--domain', os.environ['ROS_DOMAIN_ID']],
         env=ros_env.subprocess_env(), capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -56,7 +56,7 @@ def test_mems_bench_quick_writes_the_table_and_valid_json(tmp_path):
 
 
 def test_targets_take_the_median_of_the_repeated_1khz_runs():
-    from mems_control.bench import median_realtime
+    from mems_control.tools.bench import median_realtime
     runs = [{'rate_hz': 1000.0, 'executor': 'events', 'in_time_fraction': f, 'id': i}
             for i, f in enumerate((0.991, 0.985, 0.995))]
     runs.append({'rate_hz': 1000.0, 'executor': 'single', 'in_time_fraction': 0.01, 'id': 9})
@@ -85,7 +85,7 @@ def test_plant_stats_file_and_latency_diagnostics(tmp_path):
 
 
 def test_mems_bench_help():
-    proc = subprocess.run([sys.executable, '-m', 'mems_control.cli.main', 'bench', '--help'],
+    proc = subprocess.run([sys.executable, '-m', 'mems_control.tools.cli.main', 'bench', '--help'],
                           env=ros_env.subprocess_env(), capture_output=True, text=True,
                           timeout=120)
     assert proc.returncode == 0, proc.stderr

@@ -83,7 +83,7 @@ def test_microactuator_rk4_kernel_bit_identical_to_plain_python():
 
 # ----------------------------------------------------------------------------- eig
 def test_eig_real_matches_lapack_on_random_matrices():
-    from mems_control.small_eig import eig_real
+    from mems_control.numerics.small_eig import eig_real
     rng = np.random.default_rng(13)
     complex_pairs = 0
     for i in range(4000):
@@ -104,13 +104,13 @@ def test_eig_real_matches_lapack_on_random_matrices():
 
 # ----------------------------------------------------------------------------- Riccati
 def vdp_problem(rng):
-    from mems_control.bench import vdp_duffing_jacobian
+    from mems_control.tools.bench import vdp_duffing_jacobian
     return vdp_duffing_jacobian(rng.uniform(-1.5, 1.5, 4)), np.array([[0.0], [0.0], [0.0], [1.0]])
 
 
 def test_assemble_hamiltonian_equals_the_reference_buffer():
-    from mems_control.riccati import PerTickRiccatiSolver
-    from mems_control.riccati_kernels import assemble_hamiltonian
+    from mems_control.numerics.riccati import PerTickRiccatiSolver
+    from mems_control.numerics.riccati_kernels import assemble_hamiltonian
     rng = np.random.default_rng(14)
     for _ in range(200):
         A, B = vdp_problem(rng)
@@ -130,8 +130,8 @@ def test_assemble_hamiltonian_equals_the_reference_buffer():
 
 
 def test_newton_verify_equals_newton_and_fast_verify():
-    from mems_control.riccati import PSD_RTOL, STAB_RTOL, PerTickRiccatiSolver
-    from mems_control.riccati_kernels import newton_verify
+    from mems_control.numerics.riccati import PSD_RTOL, STAB_RTOL, PerTickRiccatiSolver
+    from mems_control.numerics.riccati_kernels import newton_verify
     rng = np.random.default_rng(15)
     verdicts = set()
     for i in range(300):
@@ -167,8 +167,8 @@ def test_newton_verify_equals_newton_and_fast_verify():
 
 
 def test_per_tick_solver_sequence_same_on_both_paths():
-    from mems_control.bench import vdp_duffing_jacobian
-    from mems_control.riccati import PerTickRiccatiSolver
+    from mems_control.tools.bench import vdp_duffing_jacobian
+    from mems_control.numerics.riccati import PerTickRiccatiSolver
     x = np.array([1.0, 0.5, 0.3, -0.2])
     runs = []
     for use_reference in (False, True):
@@ -193,8 +193,8 @@ def test_per_tick_solver_sequence_same_on_both_paths():
 
 # ----------------------------------------------------------------------------- H-inf KF
 def test_rk4_transition_and_covariance_update_match_numpy():
-    from mems_control.estimators.hinf_kf import transition_matrix
-    from mems_control.estimators.hinf_kf_kernels import covariance_time_update, rk4_transition
+    from mems_control.numerics.estimators.hinf_kf import transition_matrix
+    from mems_control.numerics.estimators.hinf_kf_kernels import covariance_time_update, rk4_transition
     rng = np.random.default_rng(17)
     for i in range(300):
         n = int(rng.integers(1, 7))
@@ -212,7 +212,7 @@ def test_rk4_transition_and_covariance_update_match_numpy():
 
 
 def make_filter(theta, C=('x1', 'x3')):
-    from mems_control.estimators.hinf_kf import HInfinityKalmanFilter
+    from mems_control.numerics.estimators.hinf_kf import HInfinityKalmanFilter
     from mems_sim.models import make_model
     return HInfinityKalmanFilter(make_model('vdp_duffing'), C, 0.01, 1e-4 * np.eye(4),
                                  1e-3 * np.eye(len(C)), theta=theta)
@@ -220,7 +220,7 @@ def make_filter(theta, C=('x1', 'x3')):
 
 @pytest.mark.parametrize('theta', [0.0, 0.05, 1.0])
 def test_measurement_update_matches_the_reference(theta):
-    from mems_control.estimators.hinf_kf_kernels import measurement_update
+    from mems_control.numerics.estimators.hinf_kf_kernels import measurement_update
     rng = np.random.default_rng(18)
     f = make_filter(theta)
     refused = 0
@@ -250,9 +250,9 @@ def test_measurement_update_matches_the_reference(theta):
 
 # ----------------------------------------------------------------------------- loop
 def test_closed_loop_on_both_paths_agrees_with_the_same_counters():
-    from mems_control.bench import build_core
-    from mems_control.closed_loop import run_loop
-    from mems_control.metrics import run_metrics
+    from mems_control.tools.bench import build_core
+    from mems_control.loop.closed_loop import run_loop
+    from mems_control.loop.metrics import run_metrics
     outs, counters = [], []
     for use_reference in (False, True):
         with jit.reference_path(use_reference):

@@ -9,10 +9,10 @@ import pytest
 
 import ros_env  # noqa: F401  (isolation before rclpy starts)
 import mems_sim.integrate as integ
-from mems_control import fast_io
-from mems_control.latency import LatencyStats
-from mems_control.ros_io import InputRejected, joint_state, ns_to_stamp, read_joint_state
-from mems_control.setpoints import FlatSetpoint, Reference
+from mems_control.ros import fast_io
+from mems_control.loop.latency import LatencyStats
+from mems_control.ros.ros_io import InputRejected, joint_state, ns_to_stamp, read_joint_state
+from mems_control.numerics.setpoints import FlatSetpoint, Reference
 from mems_sim.integrate import integrate_period, rk4_integrate
 from mems_sim.models import make_model
 from mems_sim.simulator import PlantSimulator
@@ -103,8 +103,8 @@ def test_plant_simulator_trajectory_identical_on_both_paths(generic_only):
 
 
 def test_closed_loop_identical_on_both_paths(generic_only):
-    from mems_control.bench import build_core
-    from mems_control.closed_loop import run_loop
+    from mems_control.tools.bench import build_core
+    from mems_control.loop.closed_loop import run_loop
     outs = []
     for fast in (True, False):
         integ.FAST_PATH = fast
@@ -322,7 +322,7 @@ def test_throttled_log_checks_its_throttle_before_rclpy():
     three severities through one object are three call sites, which rclpy requires."""
     import rclpy.logging
 
-    from mems_control.ros_io import ThrottledLog
+    from mems_control.ros.ros_io import ThrottledLog
 
     class Recorder:
         def __init__(self):

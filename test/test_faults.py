@@ -41,9 +41,9 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from test_hinf_loop import TRACKING_BOUND  # noqa: E402
 
-from mems_control.config_files import load_scenario, resolve_scenario  # noqa: E402
-from mems_control.nodes.runtime import close_ros  # noqa: E402
-from mems_control.setpoints import Reference  # noqa: E402
+from mems_control.config.files import load_scenario, resolve_scenario  # noqa: E402
+from mems_control.ros.runtime import close_ros  # noqa: E402
+from mems_control.numerics.setpoints import Reference  # noqa: E402
 
 pytestmark = pytest.mark.faults
 

@@ -42,10 +42,10 @@ from rclpy.serialization import deserialize_message, serialize_message  # noqa: 
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from mems_control.nodes.base import FUTURE_PERIODS  # noqa: E402
-from mems_control.nodes.controller_node import ControllerNode  # noqa: E402
-from mems_control.nodes.estimator_node import EstimatorNode  # noqa: E402
-from mems_sim.plant_node import PlantNode  # noqa: E402
+from mems_control.ros.loop_node import FUTURE_PERIODS  # noqa: E402
+from mems_control.ros.controller_node import ControllerNode  # noqa: E402
+from mems_control.ros.estimator_node import EstimatorNode  # noqa: E402
+from mems_control.ros.plant_node import PlantNode  # noqa: E402
 
 NS = 1_000_000_000
 PERIOD = 10_000_000                    # dt = 0.01 of the vdp_duffing defaults, in ns
@@ -858,7 +858,7 @@ def test_worst_case_clock_ticks(harnesses):
 def test_run_collector_ignores_bad_messages():
     """`mems run`'s collector skips (and counts) what it cannot read instead of raising out
     of its callback: broken bytes and a stamp with nanosec = 1e9; a good row is kept."""
-    from mems_control.nodes.collector import RunCollector
+    from mems_control.ros.collector import RunCollector
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx)
     try:

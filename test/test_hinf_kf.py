@@ -10,9 +10,9 @@ import pytest
 import scipy.linalg
 from filterpy.kalman import KalmanFilter
 
-from mems_control.estimators import ESTIMATORS, make_estimator
-from mems_control.estimators.ekf import FilterpyEKF
-from mems_control.estimators.hinf_kf import HInfinityKalmanFilter, transition_matrix
+from mems_control.numerics.estimators import ESTIMATORS, make_estimator
+from mems_control.numerics.estimators.ekf import FilterpyEKF
+from mems_control.numerics.estimators.hinf_kf import HInfinityKalmanFilter, transition_matrix
 from mems_sim.integrate import rk4_integrate
 from mems_sim.models.vdp_duffing import VdpDuffing
 from mems_sim.simulator import PlantSimulator
@@ -423,7 +423,7 @@ def test_make_estimator_registry():
     assert {'hinf_kf', 'ekf', 'flatness_observer'} <= set(ESTIMATORS)
     with pytest.raises(ValueError, match='unknown estimator'):
         make_estimator('ukf', model, ('x1', 'x3'), 0.01)
-    if importlib.util.find_spec('mems_control.estimators.flatness_observer') is not None:
+    if importlib.util.find_spec('mems_control.numerics.estimators.flatness_observer') is not None:
         assert callable(ESTIMATORS['flatness_observer']())     # resolved lazily
     else:
         with pytest.raises(ValueError, match='not available'):
@@ -434,8 +434,8 @@ def test_make_estimator_registry():
 
 
 def test_core_does_not_import_rclpy():
-    code = ('import sys, mems_control.estimators as e, mems_control.estimators.hinf_kf, '
-            'mems_control.estimators.ekf; assert "rclpy" not in sys.modules')
+    code = ('import sys, mems_control.numerics.estimators as e, mems_control.numerics.estimators.hinf_kf, '
+            'mems_control.numerics.estimators.ekf; assert "rclpy" not in sys.modules')
     subprocess.run([sys.executable, '-c', code], check=True)
 
 
@@ -486,12 +486,12 @@ def test_one_weight_check_for_filters_and_controllers():
     diagonal entries, n² row-major entries or n×n; refused (with the reason) when asymmetric,
     not positive definite, non-finite or of another size; the H∞ controller's Q and the
     adaptive controller's Q1/Q2 go through it too."""
-    from mems_control.controllers.adaptive_fuzzy import AdaptiveFuzzyController
-    from mems_control.controllers.hinf import HInfController
-    from mems_control.actuator_loop import DEFAULTS, make_reference
-    from mems_control.estimators.flatness_observer import feedback_gain, observer_gain
-    from mems_control.setpoints import FlatSetpoint, Reference
-    from mems_control.weights import weight_matrix
+    from mems_control.numerics.controllers.adaptive_fuzzy import AdaptiveFuzzyController
+    from mems_control.numerics.controllers.hinf import HInfController
+    from mems_control.loop.actuator_loop import DEFAULTS, make_reference
+    from mems_control.numerics.estimators.flatness_observer import feedback_gain, observer_gain
+    from mems_control.numerics.setpoints import FlatSetpoint, Reference
+    from mems_control.numerics.weights import weight_matrix
     M = np.array([[2.0, 0.5], [0.5, 1.0]])
     for given in (M, M.ravel(), M.tolist()):
         assert np.array_equal(weight_matrix('Q', given, 2), M)

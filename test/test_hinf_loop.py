@@ -13,14 +13,14 @@ import pytest
 
 import ros_env  # noqa: F401  (isolation before rclpy starts)
 from proc_helpers import NodeProcesses, ros_args
-from mems_control.cli.run import LoopSession, prepare_params, run_closed_loop
-from mems_control.closed_loop import run_loop
-from mems_control.config_files import config_dir
-from mems_control.controllers.hinf import HInfController
-from mems_control.estimators import make_estimator
-from mems_control.metrics import run_metrics
-from mems_control.nodes.controller_node import reference_from_values
-from mems_control.setpoints import FlatSetpoint
+from mems_control.tools.cli.run import LoopSession, prepare_params, run_closed_loop
+from mems_control.loop.closed_loop import run_loop
+from mems_control.config.files import config_dir
+from mems_control.numerics.controllers.hinf import HInfController
+from mems_control.numerics.estimators import make_estimator
+from mems_control.loop.metrics import run_metrics
+from mems_control.ros.controller_node import reference_from_values
+from mems_control.numerics.setpoints import FlatSetpoint
 from mems_sim.models import make_model
 from mems_sim.simulator import PlantSimulator
 

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 import ros_env  # noqa: F401  (isolation before rclpy starts)
-from mems_control.cli.run import prepare_params, run_closed_loop
-from mems_control.offline import loop_objects, run_offline
-from mems_control.params import ConfigError
+from mems_control.tools.cli.run import prepare_params, run_closed_loop
+from mems_control.tools.offline import loop_objects, run_offline
+from mems_control.config.schema import ConfigError
 
 ARRAYS = ('t', 'x', 'x_hat', 'x_d', 'u')
 
@@ -69,7 +69,7 @@ def test_offline_refuses_what_the_nodes_refuse(override, words):
 
 def test_mems_run_offline_writes_metrics_and_refuses_realtime(tmp_path):
     out = tmp_path / 'run'
-    cmd = [sys.executable, '-m', 'mems_control.cli.main', 'run', 'vdp_duffing', '--offline',
+    cmd = [sys.executable, '-m', 'mems_control.tools.cli.main', 'run', 'vdp_duffing', '--offline',
            '--duration', '2', '--out', str(out)]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 import ros_env  # noqa: F401  (a private ROS domain before rclpy starts)
-from mems_control.cli.run import LoopSession, prepare_params
+from mems_control.tools.cli.run import LoopSession, prepare_params
 
 TRACKING_BOUND_X1 = 0.02       # test_hinf_loop.TRACKING_BOUND['x1']
 
@@ -183,10 +183,10 @@ def declared_nodes():
     """(label, node factory) of every node of both models and the recorder."""
     from rclpy.parameter import Parameter as P
 
-    from mems_control.nodes.controller_node import ControllerNode
-    from mems_control.nodes.estimator_node import EstimatorNode
-    from mems_control.nodes.recorder_node import RecorderNode
-    from mems_sim.plant_node import PlantNode
+    from mems_control.ros.controller_node import ControllerNode
+    from mems_control.ros.estimator_node import EstimatorNode
+    from mems_control.ros.recorder_node import RecorderNode
+    from mems_control.ros.plant_node import PlantNode
     ma = [P('model', value='microactuator')]
     return [('plant', lambda c: PlantNode(context=c)),
             ('estimator', lambda c: EstimatorNode(context=c)),
@@ -241,9 +241,9 @@ def test_every_parameter_is_declared_with_a_descriptor(label, factory):
 # start-up with a bad parameter file, SIGINT: the executables the other tests do not cover
 # --------------------------------------------------------------------------------------------
 
-MODULES = {'estimator': 'mems_control.nodes.estimator_node',
-           'controller': 'mems_control.nodes.controller_node',
-           'recorder': 'mems_control.nodes.recorder_node'}
+MODULES = {'estimator': 'mems_control.ros.estimator_node',
+           'controller': 'mems_control.ros.controller_node',
+           'recorder': 'mems_control.ros.recorder_node'}
 BAD_FILES = {   # name: (file text, words the one error line must contain)
     'malformed': ('{node}: [unclosed\n', ['malformed YAML', 'line']),
     'incomplete': ('{node}:\n  model: vdp_duffing\n', ['ros__parameters']),

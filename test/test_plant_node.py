@@ -33,7 +33,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 
 from mems_sim.integrate import NoiseModel  # noqa: E402
 from mems_sim.models import make_model  # noqa: E402
-from mems_sim.plant_node import PlantNode  # noqa: E402
+from mems_control.ros.plant_node import PlantNode  # noqa: E402
 from mems_sim.simulator import PlantSimulator  # noqa: E402
 from proc_helpers import NodeProcess, ros_args, run_node  # noqa: E402
 

@@ -16,12 +16,12 @@ import yaml
 
 import ros_env  # noqa: F401  (isolation before rclpy starts)
 from proc_helpers import NodeProcess, ros_args
-from mems_control.bag_io import BagError, bag_metrics, read_run
-from mems_control.cli.main import main
-from mems_control.cli.replay import build_estimator, estimator_section, replay, score
-from mems_control.cli.report import write_report
-from mems_control.cli.run import BAG_DIR, LoopSession, prepare_params, run_closed_loop
-from mems_control.report import DPI, FIGSIZE, build_figures
+from mems_control.tools.bag_io import BagError, bag_metrics, read_run
+from mems_control.tools.cli.main import main
+from mems_control.tools.cli.replay import build_estimator, estimator_section, replay, score
+from mems_control.tools.cli.report import write_report
+from mems_control.tools.cli.run import BAG_DIR, LoopSession, prepare_params, run_closed_loop
+from mems_control.tools.report import DPI, FIGSIZE, build_figures
 
 DURATION = 2.0
 # the run lasts well under a second of wall time: sample the diagnostics often enough
@@ -123,7 +123,7 @@ def test_decoded_values_equal_the_in_memory_trajectory(recorded):
 
 def test_the_bulk_joint_state_decoder_equals_rosbags(recorded):
     from rosbags.typesys import Stores, get_typestore
-    from mems_control.bag_io import decode_joint_states
+    from mems_control.tools.bag_io import decode_joint_states
     store = get_typestore(Stores.ROS2_JAZZY)
     _, msgs = _read_all(recorded[0] / BAG_DIR)
     for topic in ('/measurement', '/voltage_command', '/true_state'):
@@ -255,7 +255,7 @@ def test_compare_puts_hinf_and_lqr_side_by_side(recorded, lqr_run, tmp_path, cap
 
 # -- the recorder as a process ----------------------------------------------------------------
 def _recorder(bag, storage, namespace='/dev7'):
-    return NodeProcess('mems_control.nodes.recorder_node', *ros_args(
+    return NodeProcess('mems_control.ros.recorder_node', *ros_args(
         params={'output': bag, 'storage': storage, 'flush_period': 0.2,
                 'topics': ['measurement', 'true_state', '/clock']},
         remaps={'__ns': namespace}), name='recorder')
@@ -270,7 +270,7 @@ class _Publisher:
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import JointState
 
-        from mems_control.ros_io import loop_qos
+        from mems_control.ros.ros_io import loop_qos
         self.ctx = rclpy.context.Context()
         rclpy.init(context=self.ctx)
         self.node = Node('feeder', namespace='/dev7', context=self.ctx)
@@ -289,7 +289,7 @@ class _Publisher:
             time.sleep(0.05)
 
     def publish(self, count):
-        from mems_control.ros_io import joint_state, ns_to_stamp
+        from mems_control.ros.ros_io import joint_state, ns_to_stamp
         for _ in range(count):
             k = self.sent
             t_ns = k * 10_000_000

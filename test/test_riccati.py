@@ -1,4 +1,4 @@
-"""Tests for mems_control.riccati: the game CARE (6.111), the (6.80) test, rho_min, per-tick solver.
+"""Tests for mems_control.numerics.riccati: the game CARE (6.111), the (6.80) test, rho_min, per-tick solver.
 
 Tolerances: residual <= 1e-9 (relative, as riccati_residual); agreement with
 scipy <= 1e-8 relative (Frobenius); per-tick vs robust <= 1e-9 relative.
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from mems_control.riccati import (
+from mems_control.numerics.riccati import (
     CareSolution,
     PerTickRiccatiSolver,
     hamiltonian_test,
@@ -303,7 +303,7 @@ def test_fast_rho_min_falls_back_when_scipy_refutes_the_fast_bracket(monkeypatch
     final scipy check refutes its bracket and the result is the plain bisection's."""
     import types
 
-    import mems_control.riccati as riccati
+    import mems_control.numerics.riccati as riccati
     A, B, Q, r = random_case(np.random.default_rng(5))
     ref = rho_min(A, B, Q, r)
     wrong = wrong_factor * ref.rho_min

@@ -4,7 +4,7 @@ bit, every callback run; and a stop flag ends it early with the loop still consi
 import numpy as np
 
 import ros_env  # noqa: F401  (isolation before rclpy starts)
-from mems_control.cli.run import LoopSession, prepare_params
+from mems_control.tools.cli.run import LoopSession, prepare_params
 
 
 def _run(tmp_path, name, future_loop):

@@ -25,15 +25,15 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from mems_control.controllers.command_guard import SlewRateLimit, safe_value  # noqa: E402
-from mems_control.controllers.hinf import HInfController  # noqa: E402
-from mems_control.weights import weight_matrix  # noqa: E402
-from mems_control.nodes import actuator_methods  # noqa: E402
-from mems_control.nodes.base import FUTURE_PERIODS  # noqa: E402
-from mems_control.nodes.base import model_from_values  # noqa: E402
-from mems_control.nodes.controller_node import ControllerNode, reference_from_values  # noqa
-from mems_control.nodes.estimator_node import EstimatorNode, estimator_from_values  # noqa: E402
-from mems_control.setpoints import FlatSetpoint  # noqa: E402
+from mems_control.numerics.controllers.command_guard import SlewRateLimit, safe_value  # noqa: E402
+from mems_control.numerics.controllers.hinf import HInfController  # noqa: E402
+from mems_control.numerics.weights import weight_matrix  # noqa: E402
+from mems_control.config import actuator_methods  # noqa: E402
+from mems_control.ros.loop_node import FUTURE_PERIODS  # noqa: E402
+from mems_control.ros.loop_node import model_from_values  # noqa: E402
+from mems_control.ros.controller_node import ControllerNode, reference_from_values  # noqa
+from mems_control.ros.estimator_node import EstimatorNode, estimator_from_values  # noqa: E402
+from mems_control.numerics.setpoints import FlatSetpoint  # noqa: E402
 
 NS = 1_000_000_000
 TS = 10_000_000                          # 0.01 in ns
@@ -184,7 +184,7 @@ def test_safe_values():
 
 
 def vdp_controller(slew_rate=0.0):
-    from mems_control.nodes.controller_node import controller_params
+    from mems_control.ros.controller_node import controller_params
     v = {p.name: p.default for p in controller_params('vdp_duffing')}
     model = model_from_values('vdp_duffing', v)
     return HInfController(model, FlatSetpoint(model, reference_from_values(v)),
@@ -208,7 +208,7 @@ def test_hinf_slew_rate_after_saturation():
 
 
 def adaptive_controller(**over):
-    from mems_control.nodes.controller_node import adaptive_fuzzy_params
+    from mems_control.ros.controller_node import adaptive_fuzzy_params
     v = {p.name: p.default for p in adaptive_fuzzy_params('microactuator')}
     v.update(over)
     return actuator_methods.build_controller(v)

@@ -1,0 +1,123 @@
+"""The parameter schema: each node's parameters declared once, checked without ROS.
+
+A `Param` names a parameter with its default, description, kind and range; `coerce` checks a
+value against it. `resolve_values` gives the values a node would declare from a parameter-file
+section, with the same refusals (`ConfigError`); the ros layer declares the same specs on a
+node (`ros.parameters.ParameterSet`).
+"""
+import dataclasses
+import math
+from typing import Any, Optional, Sequence
+
+import numpy as np
+
+
+class ConfigError(Exception):
+    """Start-up configuration that cannot work; the message says what and where."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Param:
+    """One parameter: name, default, description, kind and constraints."""
+
+    name: str
+    default: Any
+    description: str
+    kind: str = 'float'      # float | int | bool | str | float_list | str_list
+    lo: Optional[float] = None
+    hi: Optional[float] = None
+    lo_open: bool = False    # lo < value instead of lo <= value
+    choices: Optional[Sequence[str]] = None
+    read_only: bool = False
+
+    def coerce(self, value):
+        """The value in this parameter's kind, or ValueError with a reason."""
+        name = self.name
+        if self.kind == 'float':
+            v = _number(name, value)
+            self._check_range(v)
+            return v
+        if self.kind == 'int':
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ValueError(f'{name} must be an integer, got {value!r}')
+            self._check_range(value)
+            return int(value)
+        if self.kind == 'bool':
+            if not isinstance(value, bool):
+                raise ValueError(f'{name} must be true or false, got {value!r}')
+            return value
+        if self.kind == 'str':
+            if not isinstance(value, str):
+                raise ValueError(f'{name} must be a string, got {value!r}')
+            if self.choices and value not in self.choices:
+                raise ValueError(f'{name} must be one of {list(self.choices)}, got {value!r}')
+            return value
+        if self.kind == 'float_list':
+            if isinstance(value, (str, bytes)) or not hasattr(value, '__iter__'):
+                raise ValueError(f'{name} must be a list of numbers, got {value!r}')
+            out = [_number(name, v) for v in value]
+            for v in out:
+                self._check_range(v)
+            return out
+        if self.kind == 'str_list':
+            if isinstance(value, str) or not hasattr(value, '__iter__') or not all(
+                    isinstance(v, str) for v in value):
+                raise ValueError(f'{name} must be a list of strings, got {value!r}')
+            return list(value)
+        raise AssertionError(self.kind)
+
+    def _check_range(self, v):
+        if self.lo is not None and (v < self.lo or (self.lo_open and v == self.lo)):
+            raise ValueError(f'{self.name} must be {">" if self.lo_open else ">="} {self.lo}, '
+                             f'got {v}')
+        if self.hi is not None and v > self.hi:
+            raise ValueError(f'{self.name} must be <= {self.hi}, got {v}')
+
+
+def _number(name, value):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f'{name} must be a number, got {value!r}')
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f'{name} must be finite, got {value!r}')
+    return v
+
+
+def refuse_unknown(known, given, where):
+    """ConfigError naming the parameters of `given` that node `where` does not declare
+    (rclpy's own `use_sim_time` aside)."""
+    unknown = sorted(k for k in given if k not in known and k != 'use_sim_time')
+    if unknown:
+        raise ConfigError(f'unknown parameter(s) for node {where!r}: {", ".join(unknown)}; '
+                          f'known: {", ".join(sorted(known))}')
+
+
+def resolve_values(specs, given, where):
+    """The values a node declares, without a node: each spec's value in `given` (a
+    parameter-file section, nested mappings as dotted names) or its default, checked by
+    `Param.coerce`; ConfigError for unknown names or invalid values, as `ParameterSet`."""
+    flat = {}
+
+    def walk(section, prefix):
+        for key, value in section.items():
+            if isinstance(value, dict):
+                walk(value, f'{prefix}{key}.')
+            else:
+                flat[f'{prefix}{key}'] = value
+    walk(given or {}, '')
+    refuse_unknown({p.name for p in specs}, flat, where)
+    try:
+        return {p.name: p.coerce(flat.get(p.name, p.default)) for p in specs}
+    except ValueError as exc:
+        raise ConfigError(f'invalid parameter for node {where!r}: {exc}') from None
+
+
+def diag_or_full(name, values, n):
+    """A float_list parameter as an n×n matrix: n values are its diagonal, n² values the
+    matrix row by row; ValueError with the reason otherwise."""
+    a = np.asarray(values, dtype=float).ravel()
+    if a.size == n:
+        return np.diag(a)
+    if a.size == n * n:
+        return a.reshape(n, n)
+    raise ValueError(f'{name} needs {n} diagonal or {n * n} entries, got {a.size}')

@@ -1,0 +1,1 @@
+"""loop layer of mems_control."""

@@ -1,0 +1,97 @@
+"""Parameters of a ROS node from the config schema (`config.schema.Param`).
+
+`ParameterSet` declares a node's specs (description and range in the `ParameterDescriptor`,
+read-only where a value fixes dimensions), refuses unknown names in the parameter file,
+validates the initial values as one batch (a `ConfigError` at start-up) and validates every
+later change before it takes effect: the node's `apply(values)` builds its new objects from the
+candidate values and raises ValueError to refuse; only when it returns are the values
+committed, so a batch is applied whole or not at all and a refused change leaves the old values
+and the loop running.
+"""
+import math
+from typing import Callable, Sequence
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.exceptions import ParameterException
+
+from mems_control.config.schema import ConfigError, Param, refuse_unknown
+
+
+def descriptor(param):
+    """The ParameterDescriptor of a schema `Param`: description, read-only, range."""
+    text = param.description
+    if param.choices:
+        text += f' One of: {", ".join(param.choices)}.'
+    d = ParameterDescriptor(description=text, read_only=param.read_only, dynamic_typing=True)
+    if param.kind in ('float', 'int') and (param.lo is not None or param.hi is not None):
+        # a one-sided bound is open on the other side; an open lower bound (lo < value)
+        # shows as lo here and is refused by `coerce`
+        if param.kind == 'int':
+            big = 2 ** 63 - 1
+            d.integer_range = [IntegerRange(
+                from_value=-big if param.lo is None else int(param.lo),
+                to_value=big if param.hi is None else int(param.hi), step=0)]
+        else:
+            d.floating_point_range = [FloatingPointRange(
+                from_value=-math.inf if param.lo is None else float(param.lo),
+                to_value=math.inf if param.hi is None else float(param.hi), step=0.0)]
+    return d
+
+
+class ParameterSet:
+    """Declares `specs` on `node`; `values` holds the committed values by name."""
+
+    def __init__(self, node, specs: Sequence[Param], apply: Callable[[dict], None]):
+        self.node = node
+        self.specs = {p.name: p for p in specs}
+        self.apply = apply
+        self._attempts = self._accepted = 0
+        overrides = getattr(node, '_parameter_overrides', {}) or {}
+        refuse_unknown(self.specs, overrides, node.get_name())
+        values = {}
+        try:
+            for p in specs:
+                given = overrides.get(p.name)
+                if given is not None:     # our own check first: the clearer message
+                    p.coerce(given.value)
+                values[p.name] = p.coerce(
+                    node.declare_parameter(p.name, p.default, descriptor(p)).value)
+            apply(values)
+        except (ValueError, ParameterException) as exc:
+            raise ConfigError(f'invalid parameter for node {node.get_name()!r}: {exc}') from None
+        self.values = values
+        node.add_on_set_parameters_callback(self._on_set)
+        # every set attempt passes the pre-set callback, only an applied one the post-set one:
+        # refusals by rclpy itself (read-only, undeclared, descriptor range) count as well
+        node.add_pre_set_parameters_callback(self._count_attempt)
+        node.add_post_set_parameters_callback(self._count_applied)
+
+    @property
+    def refused(self):
+        """Parameter changes refused so far, whatever refused them."""
+        return self._attempts - self._accepted
+
+    def _count_attempt(self, params):
+        self._attempts += 1
+        return params
+
+    def _count_applied(self, params):
+        self._accepted += 1
+
+    def _on_set(self, params):
+        candidate = dict(self.values)
+        try:
+            for prm in params:
+                spec = self.specs.get(prm.name)
+                if spec is None:
+                    if prm.name == 'use_sim_time':
+                        continue
+                    raise ValueError(f'unknown parameter {prm.name!r}')
+                candidate[prm.name] = spec.coerce(prm.value)
+            self.apply(candidate)
+        except ValueError as exc:
+            self.node.get_logger().warning(f'parameter change refused: {exc}')
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.values = candidate
+        return SetParametersResult(successful=True)
