@@ -34,119 +34,20 @@ import time
 import numpy as np
 from sensor_msgs.msg import JointState
 
-from mems_control.numerics.controllers.command_guard import SAFE_MODES, safe_value
-from mems_control.numerics.controllers.hinf import METHODS, HInfController
+from mems_control.config.controller import (DEFAULT_METHOD, check_method,
+                                            controller_from_values, controller_specs,
+                                            reference_from_values)
 from mems_control.config import actuator_methods
-from mems_control.ros.loop_node import (ERROR, OK, WARN, LoopNode, loop_io_specs,
-                                      model_from_values, model_param_specs)
-from mems_control.ros.runtime import main_for
-from mems_control.config.schema import ConfigError, Param
-from mems_control.ros import fast_io
-from mems_control.numerics.setpoints import REFERENCE_KINDS, FlatSetpoint, Reference
+from mems_control.config.models import model_from_values
+from mems_control.numerics.controllers.command_guard import safe_value
+from mems_control.numerics.setpoints import FlatSetpoint
 from mems_control.numerics.weights import weight_matrix
+from mems_control.ros import fast_io
+from mems_control.ros.loop_node import ERROR, LoopNode, OK, WARN
+from mems_control.ros.runtime import main_for
 from mems_sim.models import MODELS
 
 PACE_WAIT = 0.05   # s: the ρ_min worker's longest wait for a tick
-REFERENCE_FIELDS = ('kind', 'offset', 'amplitudes', 'frequencies', 'phases', 'levels',
-                    'step_times', 'transition')
-
-
-def reference_params():
-    return [
-        Param('reference.kind', 'sines', 'Reference y_d(τ) of the flat output x1.', 'str',
-              choices=REFERENCE_KINDS),
-        Param('reference.offset', 0.0, 'Constant part / initial level of y_d.'),
-        Param('reference.amplitudes', [0.8], 'sines: amplitudes a_i.', 'float_list'),
-        Param('reference.frequencies', [0.5], 'sines: angular frequencies ω_i.', 'float_list'),
-        Param('reference.phases', [0.0], 'sines: phases φ_i.', 'float_list'),
-        Param('reference.levels', [0.5], 'smooth_steps: levels.', 'float_list'),
-        Param('reference.step_times', [10.0], 'smooth_steps: start time of each step.',
-              'float_list'),
-        Param('reference.transition', 2.0, 'smooth_steps: duration of each step.', lo=0.0,
-              lo_open=True),
-    ]
-
-
-def guard_params():
-    """Watchdog, safe command and slew-rate limit (both methods)."""
-    return [
-        Param('watchdog_periods', 4, 'Safe state once the latest /clock is more than this many '
-              'periods after the last estimate (0: off).', 'int', lo=0, hi=1_000_000),
-        Param('safe_mode', 'zero', "Safe command: 'zero', or 'hold' the last command decaying "
-              'as exp(-(t - t_last)/safe_decay).', 'str', choices=SAFE_MODES),
-        Param('safe_decay', 1.0, "Decay time constant of 'hold' (simulated time units).",
-              lo=0.0, lo_open=True),
-        Param('slew_rate', 0.0, 'Slew-rate limit |u_k - u_k-1| <= slew_rate (t_k - t_k-1), '
-              'V per simulated time unit, after saturation (0: off).', lo=0.0),
-    ]
-
-
-def controller_params(model_name):
-    n = MODELS[model_name].n
-    return [
-        *model_param_specs(model_name),
-        Param('method', 'hinf', 'Control law.', 'str', choices=METHODS),
-        Param('Q', [1.0] * n, 'State weight Q of (6.111) (n diagonal or n² entries).',
-              'float_list'),
-        Param('r', 0.01, 'Input weight r of (6.111)-(6.112).', lo=0.0, lo_open=True),
-        Param('rho', 6.0, 'Attenuation level ρ of (6.111); must exceed ρ_min.', lo=0.0,
-              lo_open=True),
-        Param('feedforward', True, 'Add the flatness feed-forward (6.127).', 'bool'),
-        Param('u_max', 50.0, 'Voltage limit |u| <= u_max.', lo=0.0, lo_open=True),
-        Param('ff_gate', 0.2, 'Carrier mode: no feed-forward where |cos ντ| < ff_gate.',
-              lo=0.0, hi=1.0),
-        *reference_params(),
-        Param('rho_min_period', 5.0, 'Wall seconds between ρ_min evaluations for /diagnostics '
-              '(0: off; a ρ change is checked at once).',
-              lo=0.0, hi=3600.0, read_only=True),
-        *guard_params(),
-        *loop_io_specs(),
-    ]
-
-
-def adaptive_fuzzy_params(model_name):
-    return [
-        *model_param_specs(model_name, with_physics=False),
-        Param('method', 'adaptive_fuzzy', 'Control law.', 'str', choices=('adaptive_fuzzy',),
-              read_only=True),
-        *actuator_methods.controller_specs(),
-        *guard_params(),
-        *loop_io_specs(),
-    ]
-
-
-def reference_from_values(v):
-    return Reference.from_dict({f: v[f'reference.{f}'] for f in REFERENCE_FIELDS})
-
-
-def controller_from_values(model_name, v):
-    """The controller of a full set of controller parameter values (ValueError if invalid):
-    what the node builds at start-up, and `mems run --offline`."""
-    if v['method'] == 'adaptive_fuzzy':
-        return actuator_methods.build_controller(v)
-    model = model_from_values(model_name, v)
-    return HInfController(model, FlatSetpoint(model, reference_from_values(v)),
-                          weight_matrix('Q', v['Q'], model.n), v['r'], v['rho'],
-                          v['method'], v['feedforward'], v['u_max'], v['ff_gate'],
-                          slew_rate=v['slew_rate'])
-
-
-DEFAULT_METHOD = 'hinf'
-
-
-def check_method(model_name, method):
-    """`method` if it is a control law for `model_name`, else ConfigError."""
-    if (method == 'adaptive_fuzzy') != (model_name == 'microactuator'):
-        raise ConfigError(f'controller method {method!r} does not apply to model '
-                          f'{model_name!r}: the coupled MEMS takes hinf or lqr, the '
-                          'microactuator adaptive_fuzzy')
-    return method
-
-
-def controller_specs(model_name, method):
-    """The parameter specs of the controller for `method`."""
-    return adaptive_fuzzy_params(model_name) if method == 'adaptive_fuzzy' else (
-        controller_params(model_name))
 
 
 class ControllerNode(LoopNode):

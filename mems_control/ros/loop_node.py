@@ -16,54 +16,18 @@ stray far-future tick adopted at once made the next real tick look like a restar
 stamp (`on_restart_sample`).
 """
 import collections
-import dataclasses
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
+from mems_control.config.schema import ConfigError
 from mems_control.ros import fast_io
-from mems_control.config.schema import ConfigError, Param
 from mems_control.ros.parameters import ParameterSet
 from mems_control.ros.ros_io import (InputRejected, RejectionLog, diagnostic_status, loop_qos,
-                                 ns_to_stamp)
-from mems_sim.models import MODELS, make_model
-
-
-def model_param_specs(model_name, with_physics=True):
-    """Specs of `model`, `input_mode` and (optionally) the model's own parameters."""
-    defaults = MODELS[model_name]().params
-    specs = [
-        Param('model', model_name, 'Device model.', 'str', choices=tuple(MODELS), read_only=True),
-        Param('input_mode', 'voltage', "'voltage': the command is the input of x4'; 'carrier': "
-              'the applied voltage is u·cos(ν τ) (6.81).', 'str',
-              choices=('voltage', 'carrier'), read_only=True),
-    ]
-    if with_physics:
-        specs += [Param(f.name, float(getattr(defaults, f.name)),
-                        f'{model_name} model parameter {f.name} (normalized units).')
-                  for f in dataclasses.fields(defaults)]
-    return specs
-
-
-def loop_io_specs():
-    """QoS and diagnostics parameters every loop node has."""
-    return [
-        Param('reliable', True, 'Reliable QoS on the loop topics (else best effort).', 'bool',
-              read_only=True),
-        Param('qos_depth', 10, 'History depth (keep last) of the loop topics.', 'int', lo=1,
-              hi=100000, read_only=True),
-        Param('diagnostics_period', 1.0, 'Wall seconds between /diagnostics messages.',
-              lo=0.01, hi=3600.0, read_only=True),
-    ]
-
-
-def model_from_values(model_name, values):
-    """The model built from a candidate parameter dict (ValueError when invalid)."""
-    fields = [f.name for f in dataclasses.fields(MODELS[model_name]().params)]
-    return make_model(model_name, {k: values[k] for k in fields if k in values},
-                      input_mode=values.get('input_mode', 'voltage'))
+                                     ns_to_stamp)
+from mems_sim.models import MODELS
 
 
 class LoopNode(Node):

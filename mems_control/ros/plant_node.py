@@ -26,74 +26,14 @@ from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from mems_control.ros import fast_io
+from mems_control.config.plant import plant_model, plant_params, simulator_from_values
 from mems_control.loop.latency import LatencyStats
-from mems_control.ros.loop_node import (ERROR, OK, WARN, LoopNode, loop_io_specs, model_from_values,
-                                      model_param_specs)
-from mems_control.ros.runtime import main_for
-from mems_control.config.schema import Param
+from mems_control.ros import fast_io
+from mems_control.ros.loop_node import ERROR, LoopNode, OK, WARN
 from mems_control.ros.ros_io import InputRejected
-from mems_sim.models import MODELS
-from mems_sim.simulator import PlantSimulator
+from mems_control.ros.runtime import main_for
 
 COMMAND_NAMES = ('voltage',)
-
-
-def plant_params(model_name):
-    """Parameter specs of the plant for `model_name` (its model parameters included)."""
-    cls = MODELS[model_name]
-    x0 = {'vdp_duffing': [1.0, 0.0, 0.5, 0.0], 'microactuator': [0.0, 0.0, 0.0]}[model_name]
-    return [
-        *model_param_specs(model_name),
-        Param('dt', 0.01, 'Sampling period Ts (normalized time).', lo=0.0, lo_open=True,
-              hi=10.0),
-        Param('substeps', 10, 'RK4 sub-steps per sampling period.', 'int', lo=1, hi=100000),
-        Param('measured', list(cls.default_measured), 'Measured state variables.', 'str_list',
-              read_only=True),
-        Param('initial_state', x0, 'Initial state.', 'float_list', read_only=True),
-        Param('sigma_w', 0.0, 'Std of the process disturbance force (held per period).', lo=0.0),
-        Param('sigma_v', 0.0, 'Std of the measurement noise.', lo=0.0),
-        Param('dropout', 0.0, 'Probability that a measurement is lost.', lo=0.0, hi=0.99),
-        Param('disturbance_bias', [0.0] * cls.n, 'Constant disturbance force per state.',
-              'float_list'),
-        Param('seed', 0, 'Seed of the disturbance and noise generator.', 'int', lo=0,
-              hi=2 ** 31 - 1, read_only=True),
-        Param('mode', 'lockstep', 'Timing mode.', 'str', choices=('lockstep', 'realtime'),
-              read_only=True),
-        Param('rate', 100.0, 'Wall-clock sample rate in realtime mode (Hz).', lo=0.0,
-              lo_open=True, hi=20000.0, read_only=True),
-        Param('duration', 0.0, 'Simulated time to run (0: unlimited).', lo=0.0),
-        Param('lockstep_timeout', 1.0, 'Lockstep: wall seconds to wait for a command.',
-              lo=0.0, lo_open=True, hi=3600.0),
-        Param('hold_warn_periods', 3, 'Report `holding` (WARN) after more than this many '
-              'samples without a command.', 'int', lo=0, hi=1_000_000),
-        Param('autostart', True, 'Start once the loop topics are connected.', 'bool',
-              read_only=True),
-        Param('start_delay', 0.2, 'Wall seconds to wait after the topics connect.', lo=0.0,
-              hi=60.0, read_only=True),
-        *loop_io_specs(),
-        Param('stats_file', '', 'If set: write a JSON timing summary (rate, ticks answered in '
-              'time, sense-to-actuate latency) to this path when the node is destroyed.',
-              'str', read_only=True),
-    ]
-
-
-def _plant_model(model_name, v):
-    """The model of a candidate set of plant values, its disturbance_bias checked."""
-    model = model_from_values(model_name, v)
-    if len(v['disturbance_bias']) != model.n:
-        raise ValueError(f'disturbance_bias needs {model.n} values, got '
-                         f'{len(v["disturbance_bias"])}')
-    return model
-
-
-def simulator_from_values(model_name, v):
-    """The `PlantSimulator` of a full set of plant parameter values (ValueError if invalid):
-    what the node builds at start-up, and `mems run --offline`."""
-    model = _plant_model(model_name, v)
-    return PlantSimulator(model, v['initial_state'], v['dt'], v['substeps'], v['measured'],
-                          v['sigma_w'], v['sigma_v'], v['dropout'], v['seed'],
-                          v['disturbance_bias'])
 
 
 class PlantNode(LoopNode):
@@ -152,7 +92,7 @@ class PlantNode(LoopNode):
         if self.sim is None:
             self.sim = simulator_from_values(self.model_name, v)
             return
-        model = _plant_model(self.model_name, v)
+        model = plant_model(self.model_name, v)
         sim = self.sim
         sim.model, sim.dt, sim.substeps = model, v['dt'], v['substeps']
         sim.noise.sigma_w, sim.noise.sigma_v = v['sigma_w'], v['sigma_v']

@@ -20,9 +20,8 @@ from mems_sim.models import MODELS
 def loop_objects(params):
     """(PlantSimulator, estimator, controller, steps) of a merged parameter dict (the
     sections `plant`, `estimator`, `controller` of `cli.run.prepare_params`)."""
-    from mems_control.ros import controller_node as cn
-    from mems_control.ros import estimator_node as en
-    from mems_control.ros.plant_node import plant_params, simulator_from_values
+    from mems_control.config import controller as cn, estimator as en
+    from mems_control.config.plant import plant_params, simulator_from_values
     given = {n: params[n]['ros__parameters'] for n in ('plant', 'estimator', 'controller')}
     model_name = given['plant'].get('model', 'vdp_duffing')
     if model_name not in MODELS:

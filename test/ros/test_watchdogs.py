@@ -30,9 +30,11 @@ from mems_control.numerics.controllers.hinf import HInfController  # noqa: E402
 from mems_control.numerics.weights import weight_matrix  # noqa: E402
 from mems_control.config import actuator_methods  # noqa: E402
 from mems_control.ros.loop_node import FUTURE_PERIODS  # noqa: E402
-from mems_control.ros.loop_node import model_from_values  # noqa: E402
-from mems_control.ros.controller_node import ControllerNode, reference_from_values  # noqa
-from mems_control.ros.estimator_node import EstimatorNode, estimator_from_values  # noqa: E402
+from mems_control.config.models import model_from_values  # noqa: E402
+from mems_control.config.controller import reference_from_values
+from mems_control.ros.controller_node import ControllerNode  # noqa
+from mems_control.config.estimator import estimator_from_values
+from mems_control.ros.estimator_node import EstimatorNode  # noqa: E402
 from mems_control.numerics.setpoints import FlatSetpoint  # noqa: E402
 
 NS = 1_000_000_000
@@ -184,7 +186,7 @@ def test_safe_values():
 
 
 def vdp_controller(slew_rate=0.0):
-    from mems_control.ros.controller_node import controller_params
+    from mems_control.config.controller import controller_params
     v = {p.name: p.default for p in controller_params('vdp_duffing')}
     model = model_from_values('vdp_duffing', v)
     return HInfController(model, FlatSetpoint(model, reference_from_values(v)),
@@ -208,7 +210,7 @@ def test_hinf_slew_rate_after_saturation():
 
 
 def adaptive_controller(**over):
-    from mems_control.ros.controller_node import adaptive_fuzzy_params
+    from mems_control.config.controller import adaptive_fuzzy_params
     v = {p.name: p.default for p in adaptive_fuzzy_params('microactuator')}
     v.update(over)
     return actuator_methods.build_controller(v)

@@ -19,7 +19,7 @@ from mems_control.config.files import config_dir
 from mems_control.numerics.controllers.hinf import HInfController
 from mems_control.numerics.estimators import make_estimator
 from mems_control.loop.metrics import run_metrics
-from mems_control.ros.controller_node import reference_from_values
+from mems_control.config.controller import reference_from_values
 from mems_control.numerics.setpoints import FlatSetpoint
 from mems_sim.models import make_model
 from mems_sim.simulator import PlantSimulator

@@ -27,7 +27,7 @@ from mems_sim import jit
 
 pytestmark = pytest.mark.skipif(not jit.AVAILABLE, reason='numba not importable here')
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def rel(a, b):

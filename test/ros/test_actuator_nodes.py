@@ -10,7 +10,7 @@ import pytest
 import ros_env  # noqa: F401
 from mems_control.loop import actuator_loop
 from mems_control.tools.cli.run import LoopSession, prepare_params, run_closed_loop
-from mems_control.ros.controller_node import adaptive_fuzzy_params
+from mems_control.config.controller import adaptive_fuzzy_params
 
 
 def test_controller_declares_no_plant_physics():

@@ -16,7 +16,7 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 PKG = 'mems_control'
 from ros_env import DOMAIN_ID  # noqa: E402  (a private domain, claimed by lock file)
 from proc_helpers import NodeProcess, ros_args  # noqa: E402
