@@ -11,8 +11,10 @@ From a `mems_control.tools.bag_io.RunData`:
 
 and for `mems compare` the same quantities of several runs overlaid. Figures are
 `matplotlib.figure.Figure` objects on an Agg canvas (no pyplot, no global backend): build them,
-inspect their lines, then `save_figures`. Every PNG is FIGSIZE × DPI pixels.
+inspect their lines, then `save_figures`. Every PNG is FIGSIZE × DPI pixels. `write_report`
+puts the metrics of a recorded run (`bag_metrics.json`) and its figures in a folder.
 """
+import json
 import math
 import os
 import re
@@ -213,6 +215,33 @@ def replay_figure(run, scored, label='replay'):
     shared_legend(fig, axes[0])
     fig.suptitle(_title(run, 'Estimation error, recorded and replayed'))
     return fig
+
+
+BAG_METRICS = 'bag_metrics.json'
+
+
+def default_out_dir(bag_path):
+    """The run folder (the bag's parent when it holds params.yaml), else `<bag>_report`."""
+    bag = os.path.abspath(str(bag_path))
+    parent = os.path.dirname(bag)
+    if os.path.isfile(os.path.join(parent, 'params.yaml')):
+        return parent
+    return (os.path.splitext(bag)[0] if os.path.isfile(bag) else bag.rstrip('/')) + '_report'
+
+
+def write_report(source, out_dir=None, namespace=None):
+    """Read the run of `source`, write bag_metrics.json and the PNGs; (metrics, paths)."""
+    from mems_control.tools.bag_io import bag_metrics, find_bag, read_run
+    bag = find_bag(source)
+    run = read_run(bag, namespace)
+    metrics = bag_metrics(run)
+    out = out_dir or default_out_dir(bag)
+    os.makedirs(out, exist_ok=True)
+    path = os.path.join(out, BAG_METRICS)
+    with open(path, 'w', encoding='utf-8') as fh:
+        json.dump(metrics, fh, indent=2)
+    paths = [path] + save_figures(build_figures(run), out)
+    return metrics, paths
 
 
 # -- comparison of runs ---------------------------------------------------------------------

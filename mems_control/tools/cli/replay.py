@@ -55,7 +55,7 @@ def estimator_section(run, params_file=None):
 
 def apply_estimator_overrides(section, assignments, method=None):
     """--set estimator.PARAM=VALUE (or PARAM=VALUE) and --method onto `section`."""
-    from mems_control.tools.cli.run import apply_overrides
+    from mems_control.tools.session import apply_overrides
     wrapped = {'estimator': {'ros__parameters': section}}
     items = []
     for item in assignments or ():
