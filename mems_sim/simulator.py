@@ -1,11 +1,13 @@
 """Plant simulator: a device model, RK4 between samples, disturbance and a sparse noisy sensor.
 
-Plain numpy, no ROS; `mems_control.ros.plant_node` wraps it. Sample k is taken at t_k = t_{k−1} + dt (integer nanoseconds, so stamps match exactly);
-dt may change between samples.
+Plain numpy, no ROS; `mems_control.ros.plant_node` wraps it. Sample k is taken at
+t_k = t_{k−1} + dt (integer nanoseconds, so stamps match exactly); dt may change between
+samples.
 """
 import numpy as np
 
 from mems_sim.integrate import NoiseModel, integrate_period
+from mems_sim.models.params import measured_indices
 
 
 class PlantSimulator:
@@ -22,18 +24,13 @@ class PlantSimulator:
             raise ValueError(f'dt must be > 0, got {dt}')
         if int(substeps) < 1:
             raise ValueError(f'substeps must be >= 1, got {substeps}')
-        measured = tuple(measured or model.default_measured)
-        unknown = [m for m in measured if m not in model.state_names]
-        if unknown or not measured or len(set(measured)) != len(measured):
-            raise ValueError(f'measured must be distinct names among {model.state_names}, '
-                             f'got {list(measured)}')
-        self.measured = measured
-        self.C_index = np.array([model.state_names.index(m) for m in measured])
+        self.measured, index = measured_indices(model, measured)
+        self.C_index = np.array(index)
         self.dt, self.substeps = float(dt), int(substeps)
         self.x = x0.copy()
         self.k = 0                 # samples taken so far
         self.t_ns = 0              # sample time in integer nanoseconds (exact stamps)
-        self.noise = NoiseModel(model.n, len(measured), sigma_w, sigma_v, dropout, seed)
+        self.noise = NoiseModel(model.n, len(self.measured), sigma_w, sigma_v, dropout, seed)
         self.bias = np.zeros(model.n) if disturbance_bias is None else np.asarray(
             disturbance_bias, dtype=float)
         self.stopped = None        # None, 'contact' or 'non_finite'

@@ -39,10 +39,12 @@ import numpy as np
 import scipy.linalg
 from scipy.linalg.lapack import dpotrf, dtrtri
 
-from mems_control.numerics.estimators.hinf_kf_kernels import covariance_time_update, measurement_update
+from mems_control.numerics.estimators.hinf_kf_kernels import (
+    covariance_time_update, measurement_update)
 from mems_control.numerics.weights import weight_matrix
 from mems_sim import jit
 from mems_sim.models.params import check_finite as check_scalar  # the one number check
+from mems_sim.models.params import measured_indices
 from mems_sim.integrate import integrate_period
 
 TRANSITIONS = ('rk4', 'expm')
@@ -51,13 +53,9 @@ TRANSITIONS = ('rk4', 'expm')
 # ----------------------------------------------------------------------------- helpers
 def selection(model, measured):
     """(indices, C) for the measured state names; C is the m×n selection matrix."""
-    measured = tuple(measured or getattr(model, 'default_measured', ()))
-    names = tuple(model.state_names)
-    unknown = [m for m in measured if m not in names]
-    if unknown or not measured or len(set(measured)) != len(measured):
-        raise ValueError(f'measured must be distinct names among {names}, got {list(measured)}')
-    idx = np.array([names.index(m) for m in measured])
-    C = np.zeros((len(idx), len(names)))
+    measured, idx = measured_indices(model, measured)
+    idx = np.array(idx)
+    C = np.zeros((len(idx), len(model.state_names)))
     C[np.arange(len(idx)), idx] = 1.0
     return measured, idx, C
 
