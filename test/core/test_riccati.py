@@ -1,4 +1,5 @@
-"""Tests for mems_control.numerics.riccati: the game CARE (6.111), the (6.80) test, rho_min, per-tick solver.
+"""Tests for mems_control.numerics.riccati: the game CARE (6.111), the (6.80) test, rho_min,
+the per-tick solver.
 
 Tolerances: residual <= 1e-9 (relative, as riccati_residual); agreement with
 scipy <= 1e-8 relative (Frobenius); per-tick vs robust <= 1e-9 relative.
@@ -11,16 +12,15 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from mems_control.numerics.riccati import (
+from mems_control.numerics.riccati.care import (
     CareSolution,
-    PerTickRiccatiSolver,
-    hamiltonian_test,
     hinf_G,
     hinf_gain,
-    rho_min,
     riccati_residual,
     solve_hinf_care,
 )
+from mems_control.numerics.riccati.per_tick import PerTickRiccatiSolver
+from mems_control.numerics.riccati.rho_min import hamiltonian_test, rho_min
 
 TOL = 1e-9
 
@@ -83,7 +83,8 @@ def test_hinf_G_and_gain():
     expected = 4.0 * np.outer(B, B) - 0.25 * np.eye(3)
     np.testing.assert_allclose(G, expected, rtol=0, atol=1e-15)
     L = np.array([[1.0], [0.0], [1.0]])
-    np.testing.assert_allclose(hinf_G(B, 0.5, 2.0, L), 4.0 * np.outer(B, B) - 0.25 * L @ L.T, atol=1e-15)
+    np.testing.assert_allclose(hinf_G(B, 0.5, 2.0, L), 4.0 * np.outer(B, B) - 0.25 * L @ L.T,
+                               atol=1e-15)
     np.testing.assert_allclose(hinf_G(B, 0.5, math.inf), 4.0 * np.outer(B, B), atol=1e-15)
     P = np.diag([1.0, 2.0, 3.0])
     np.testing.assert_allclose(hinf_gain(B, 0.5, P), [[2.0, 8.0, 0.0]])
@@ -159,7 +160,10 @@ def test_custom_L_and_multi_input():
 
 
 def test_indefinite_scalar_detected():
-    """a=1, b=1, q=1, r=1: g = 2 - 1/rho^2 < 0 for rho < 1/sqrt(2); the stabilizing root is negative."""
+    """a=1, b=1, q=1, r=1: g = 2 - 1/rho^2 < 0 for rho < 1/sqrt(2).
+
+    The stabilizing root is then negative.
+    """
     a, q, r, rho = 1.0, 1.0, 1.0, 0.65
     g = 2 / r - 1 / rho ** 2
     assert g < 0 and a * a + g * q > 0
@@ -200,7 +204,10 @@ def test_indefinite_4x4_found_below_rho_min():
 
 
 def test_imaginary_axis_no_raise():
-    """rho = 0.5, a = b = q = r = 1: Hamiltonian eigenvalues on the imaginary axis ((6.80) fails)."""
+    """rho = 0.5, a = b = q = r = 1: Hamiltonian eigenvalues on the imaginary axis.
+
+    (6.80) fails.
+    """
     ht = hamiltonian_test([[1.0]], [1.0], [[1.0]], 1.0, 0.5)
     assert not ht.ok and ht.min_dist < 1e-12
     sol = solve_hinf_care([[1.0]], [1.0], [[1.0]], 1.0, 0.5)  # scipy returns garbage ~1e16
@@ -303,7 +310,7 @@ def test_fast_rho_min_falls_back_when_scipy_refutes_the_fast_bracket(monkeypatch
     final scipy check refutes its bracket and the result is the plain bisection's."""
     import types
 
-    import mems_control.numerics.riccati as riccati
+    import mems_control.numerics.riccati.rho_min as rho_min_module
     A, B, Q, r = random_case(np.random.default_rng(5))
     ref = rho_min(A, B, Q, r)
     wrong = wrong_factor * ref.rho_min
@@ -314,7 +321,7 @@ def test_fast_rho_min_falls_back_when_scipy_refutes_the_fast_bracket(monkeypatch
 
         def solve(self, A, B, Q, r, rho, L=None):
             return types.SimpleNamespace(ok=rho > wrong)
-    monkeypatch.setattr(riccati, 'PerTickRiccatiSolver', Misplaced)
+    monkeypatch.setattr(rho_min_module, 'PerTickRiccatiSolver', Misplaced)
     fast = rho_min(A, B, Q, r, fast=True)
     assert (fast.rho_min, fast.hamiltonian_rho_min, fast.bracket) == (
         ref.rho_min, ref.hamiltonian_rho_min, ref.bracket)
@@ -477,7 +484,8 @@ def test_vdp_duffing_cos_input_to_zero_reports_infeasible():
     assert not zero.ok
     # trusting a verified-indefinite fast result gives the same verdicts with fewer fallbacks
     trusting = PerTickRiccatiSolver(trust_fast_infeasible=True)
-    oks2 = [trusting.solve(A, np.array([0.0, 0.0, 0.0, math.cos(nu * t)]), Q, r, rho).ok for t in taus]
+    oks2 = [trusting.solve(A, np.array([0.0, 0.0, 0.0, math.cos(nu * t)]), Q, r, rho).ok
+            for t in taus]
     assert oks2 == oks
     assert trusting.fallbacks <= solver.fallbacks
 

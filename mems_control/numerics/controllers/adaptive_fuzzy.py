@@ -36,7 +36,7 @@ Both are solved from the current parameters (K, K_o, Q1, Q2, r, ρ) and re-solve
 of them changes; since A, B, C are the constant Brunovsky matrices the solution does not depend
 on the state, so "solving at every tick" (section 6.2.7) gives identical matrices and is done
 only on a parameter change (`solve_each_tick=True` forces a solve per tick). P2 comes from
-`mems_control.numerics.riccati.solve_hinf_care(A_o, B, Q2, r, ρ, L=B)` when that module exists, else
+`mems_control.numerics.riccati.care.solve_hinf_care(A_o, B, Q2, r, ρ, L=B)` when that module exists, else
 from scipy's CARE; either way the residual is checked (`_solve_p2`, the only call site).
 
 The weights are integrated with explicit Euler over the elapsed time Δt (the derivative of
@@ -121,7 +121,7 @@ def solve_p1(K, Q1):
 def _solve_p2(K_o, Q2, r, rho):
     """P2 of (6.59) with A_o = A − K_oCᵀ, B = L = the chain input vector.
 
-    The one call site of the Riccati solver: `mems_control.numerics.riccati.solve_hinf_care` when the
+    The one call site of the Riccati solver: `mems_control.numerics.riccati.care.solve_hinf_care` when the
     module is available (its AᵀP + PA + Q − P((2/r)BBᵀ − (1/ρ²)LLᵀ)P = 0 with L = B is exactly
     (6.59)), otherwise scipy's CARE with R = 1/(2/r − 1/ρ²) (needs 2/r > 1/ρ²). The residual is
     verified either way. Returns (P2, residual, solver name); raises ValueError if no
@@ -131,7 +131,7 @@ def _solve_p2(K_o, Q2, r, rho):
     Bm = B_CHAIN.reshape(-1, 1)
     P, solver, msg = None, None, ''
     try:
-        from mems_control.numerics.riccati import solve_hinf_care     # noqa: WPS433 (optional module)
+        from mems_control.numerics.riccati.care import solve_hinf_care  # noqa: WPS433 (optional)
     except ImportError:
         solve_hinf_care = None
     if solve_hinf_care is not None:

@@ -22,7 +22,8 @@ import time
 import numpy as np
 
 from mems_control.numerics.controllers.command_guard import SlewRateLimit
-from mems_control.numerics.riccati import PerTickRiccatiSolver, rho_min
+from mems_control.numerics.riccati.per_tick import PerTickRiccatiSolver
+from mems_control.numerics.riccati.rho_min import rho_min
 from mems_control.numerics.weights import weight_matrix
 
 METHODS = ('hinf', 'lqr')

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from mems_control.numerics.small_eig import eig_real
+from mems_control.numerics.riccati.small_eig import eig_real
 from mems_sim.jit import kernel
 
 _M = 'float64[:, ::1]'

@@ -1,8 +1,8 @@
 """Eigenvalues of a small real matrix without LAPACK, for the compiled kernels.
 
 Reduction to upper Hessenberg form by stabilized elementary similarities, then the Francis
-double-shift QR iteration (EISPACK `elmhes` + `hqr`, as in Numerical Recipes 3rd ed. §11.6).
-Used by `riccati_kernels` for the stability check of A − G P, where numba's
+double-shift QR iteration (EISPACK `elmhes` + `hqr`, as in Numerical Recipes 3rd ed.,
+section 11.6). Used by `kernels` for the stability check of A − G P, where numba's
 `np.linalg.eigvals` refuses complex eigenvalues of a real matrix. Agrees with LAPACK's dgeev
 to rounding (test_compiled_kernels.py: ≤ 1e-12 · max(1, ‖A‖) on random matrices).
 """
