@@ -1,1 +1,121 @@
-"""Shared test set-up: the test folder's helpers importable from test/core, test/ros, test/system."""
+"""Shared test set-up: markers by folder, ROS isolation and node processes as fixtures.
+
+Tests under test/ros are marked `ros`, those under test/system `system`. Both folders run on a
+private ROS domain (`ros_domain`, autouse there through their own conftest.py); test/core
+needs no ROS. The node-process helpers live in test/proc_helpers.py, imported only here; the
+tests get them as the fixtures below.
+"""
+import contextlib
+import fcntl
+import functools
+import os
+import pathlib
+import tempfile
+
+import pytest
+
+import proc_helpers
+
+TEST_DIR = pathlib.Path(__file__).resolve().parent
+REPO = str(TEST_DIR.parent)
+FOLDER_MARKERS = {'ros': 'ros', 'system': 'system'}
+# the domain ids whose DDS ports stay below the ephemeral range
+DOMAIN_IDS = range(1, 102)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark every test by its folder: test/ros → `ros`, test/system → `system`."""
+    for item in items:
+        try:
+            folder = pathlib.Path(item.path).resolve().relative_to(TEST_DIR).parts[0]
+        except ValueError:
+            continue
+        if folder in FOLDER_MARKERS:
+            item.add_marker(FOLDER_MARKERS[folder])
+
+
+@contextlib.contextmanager
+def claimed_domain():
+    """Yield the first domain id in DOMAIN_IDS whose lock file this process can hold.
+
+    The lock is held until the context ends: two test runs on one machine never share a
+    domain.
+    """
+    for domain in DOMAIN_IDS:
+        path = os.path.join(tempfile.gettempdir(), f'mems_control_ros_domain_{domain}.lock')
+        with open(path, 'w') as fh:
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                continue
+            yield domain
+            return
+    raise RuntimeError(f'no free ROS domain id in {DOMAIN_IDS.start}..{DOMAIN_IDS.stop - 1} '
+                       'for the tests')
+
+
+@pytest.fixture(scope='session')
+def ros_domain():
+    """Claim a private ROS domain for the session, discovery on this host only: its id.
+
+    Sets ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST in this process's
+    environment (read by every later `rclpy.init` and inherited by node subprocesses) and
+    restores them at the end of the session.
+    """
+    with claimed_domain() as domain, pytest.MonkeyPatch.context() as mp:
+        mp.setenv('ROS_DOMAIN_ID', str(domain))
+        mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        mp.setenv('OPENBLAS_NUM_THREADS', os.environ.get('OPENBLAS_NUM_THREADS', '1'))
+        yield domain
+
+
+@pytest.fixture(scope='session')
+def repo():
+    """Return the repository's root folder."""
+    return REPO
+
+
+@pytest.fixture
+def node_env(ros_domain):
+    """Environment for node subprocesses: the repository on PYTHONPATH, the private domain."""
+    return proc_helpers.subprocess_env(REPO)
+
+
+@pytest.fixture(scope='session')
+def ros_args():
+    """Build a node's `--ros-args ...` (arguments: params_file, params, remaps)."""
+    return proc_helpers.ros_args
+
+
+@pytest.fixture
+def run_node(node_env):
+    """Run a node process to its end on the private domain: its CompletedProcess.
+
+    Arguments: the node, its arguments, `timeout` (60 s) and `cwd`.
+    """
+    return functools.partial(proc_helpers.run_node, env=node_env)
+
+
+@pytest.fixture
+def node_process(node_env):
+    """Start node processes (NodeProcess) on the private domain unless `env` is given.
+
+    Arguments: the node, its arguments, `argv`, `env`, `cwd`, `name`. A process that still
+    runs at teardown is killed.
+    """
+    started = []
+
+    def start(node, *args, env=None, **kwargs):
+        started.append(proc_helpers.NodeProcess(node, *args, env=node_env if env is None
+                                                else env, **kwargs))
+        return started[-1]
+    yield start
+    for proc in started:
+        proc.close()
+
+
+@pytest.fixture
+def node_processes(node_env):
+    """Provide a NodeProcesses on the private domain; what still runs is killed at teardown."""
+    with proc_helpers.NodeProcesses(node_env) as procs:
+        yield procs

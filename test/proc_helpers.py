@@ -1,21 +1,30 @@
-"""Node processes for the tests: started on the test's private ROS domain (`ros_env`), stopped
-by a signal (SIGTERM, SIGINT, or SIGKILL for `kill -9`), their stderr kept for the message of
-a failing assertion, and always cleaned up (`NodeProcesses` kills what is still running).
+"""Node processes for the tests, imported only by test/conftest.py (fixtures for the tests).
+
+Started with a given environment (the test's private ROS domain), stopped by a
+signal (SIGTERM, SIGINT, or SIGKILL for `kill -9`), their stderr kept for the message of a
+failing assertion, and always cleaned up (`NodeProcesses` kills what is still running).
 
 Output goes to temporary files, not pipes: a node that logs more than a pipe holds (64 kB)
 would block on its next write while the test is busy elsewhere.
 """
+import os
 import signal
 import subprocess
 import sys
 import tempfile
 
-import ros_env
-from mems_control.tools.bench import NODE_MODULES
+from mems_control.tools.bench.realtime import NODE_MODULES
+
+
+def subprocess_env(repo):
+    """Copy this process's environment with `repo` first on PYTHONPATH (node subprocesses)."""
+    env = dict(os.environ)
+    env['PYTHONPATH'] = repo + os.pathsep + env.get('PYTHONPATH', '')
+    return env
 
 
 def yaml_value(value):
-    """A parameter value as `-p name:=VALUE` expects it (YAML)."""
+    """Format a parameter value as `-p name:=VALUE` expects it (YAML)."""
     if isinstance(value, bool):
         return 'true' if value else 'false'
     if isinstance(value, (list, tuple)):
@@ -40,45 +49,54 @@ def node_argv(node, *args):
     return [sys.executable, '-m', NODE_MODULES.get(node, node), *args]
 
 
-def run_node(node, *args, timeout=60.0, cwd=None):
-    """Run a node process that ends by itself (e.g. on a bad parameter file): the
-    CompletedProcess, output captured."""
-    return subprocess.run(node_argv(node, *args), env=ros_env.subprocess_env(), cwd=cwd,
+def run_node(node, *args, env, timeout=60.0, cwd=None):
+    """Run a node process that ends by itself (e.g. on a bad parameter file).
+
+    Returns the CompletedProcess, output captured.
+    """
+    return subprocess.run(node_argv(node, *args), env=env, cwd=cwd,
                           capture_output=True, text=True, timeout=timeout)
 
 
 class NodeProcess:
-    """One node in its own process. `node` is a loop node's name or a module run with
-    `python -m`; `argv` replaces that command (e.g. an installed executable)."""
+    """One node in its own process.
 
-    def __init__(self, node, *args, argv=None, env=None, cwd=None, name=None):
+    `node` is a loop node's name or a module run with `python -m`; `argv` replaces that
+    command (e.g. an installed executable).
+    """
+
+    def __init__(self, node, *args, env, argv=None, cwd=None, name=None):
         self.name = name or node
         self._out = tempfile.TemporaryFile('w+', encoding='utf-8')
         self._err = tempfile.TemporaryFile('w+', encoding='utf-8')
-        self.proc = subprocess.Popen(argv or node_argv(node, *args),
-                                     env=ros_env.subprocess_env() if env is None else env,
-                                     cwd=cwd, stdout=self._out, stderr=self._err, text=True)
+        self.proc = subprocess.Popen(argv or node_argv(node, *args), env=env, cwd=cwd,
+                                     stdout=self._out, stderr=self._err, text=True)
 
     @property
     def pid(self):
+        """The process id."""
         return self.proc.pid
 
     @property
     def returncode(self):
+        """The exit code, None while running (as of the last poll or wait)."""
         return self.proc.returncode
 
     def poll(self):
+        """Return the exit code, None while running."""
         return self.proc.poll()
 
     @property
     def running(self):
+        """Whether the process still runs."""
         return self.proc.poll() is None
 
     def send_signal(self, sig):
+        """Send signal `sig` to the process."""
         self.proc.send_signal(sig)
 
     def wait(self, timeout):
-        """The exit code; AssertionError (with the stderr tail) if still running."""
+        """Return the exit code; AssertionError (with the stderr tail) if still running."""
         try:
             return self.proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
@@ -101,9 +119,11 @@ class NodeProcess:
         return fh.read()
 
     def stderr(self):
+        """Everything the process wrote to stderr so far."""
         return self._read(self._err)
 
     def stdout(self):
+        """Everything the process wrote to stdout so far."""
         return self._read(self._out)
 
     def describe(self, tail=3000):
@@ -124,10 +144,14 @@ class NodeProcess:
 
 
 class NodeProcesses:
-    """The node processes of one test, by name: `with NodeProcesses() as procs:
-    procs.start('plant', *ros_args(...))`; every one is closed (killed if running) on exit."""
+    """The node processes of one test, by name, all started with one environment.
 
-    def __init__(self):
+    `with NodeProcesses(env) as procs: procs.start('plant', *ros_args(...))`; every one is
+    closed (killed if running) on exit.
+    """
+
+    def __init__(self, env):
+        self.env = env
         self.procs = {}
 
     def start(self, node, *args, name=None, **kwargs):
@@ -135,21 +159,27 @@ class NodeProcesses:
         name = name or node
         old = self.procs.get(name)
         assert old is None or not old.running, f'{name} is still running'
+        kwargs.setdefault('env', self.env)
         self.procs[name] = NodeProcess(node, *args, name=name, **kwargs)
         return self.procs[name]
 
     def __getitem__(self, name):
+        """Return the process started under `name`."""
         return self.procs[name]
 
     def describe(self):
+        """`NodeProcess.describe` of every process, one after the other."""
         return '\n'.join(p.describe() for p in self.procs.values())
 
     def close(self):
+        """Kill every process that still runs."""
         for p in self.procs.values():
             p.close()
 
     def __enter__(self):
+        """Return the set itself."""
         return self
 
     def __exit__(self, *exc):
+        """Close every process."""
         self.close()

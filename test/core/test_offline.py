@@ -10,7 +10,6 @@ import sys
 import numpy as np
 import pytest
 
-import ros_env  # noqa: F401  (isolation before rclpy starts)
 from mems_control.tools.cli.run import prepare_params, run_closed_loop
 from mems_control.tools.offline import loop_objects, run_offline
 from mems_control.config.schema import ConfigError

@@ -7,7 +7,6 @@ DEFAULTS, mirrored by config/microactuator.yaml); plate contact ends the run wit
 import numpy as np
 import pytest
 
-import ros_env  # noqa: F401
 from mems_control.loop import actuator_loop
 from mems_control.tools.cli.run import LoopSession, prepare_params, run_closed_loop
 from mems_control.config.controller import adaptive_fuzzy_params

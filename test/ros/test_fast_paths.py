@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-import ros_env  # noqa: F401  (isolation before rclpy starts)
 import mems_sim.integrate as integ
 from mems_control.ros import fast_io
 from mems_control.loop.latency import LatencyStats

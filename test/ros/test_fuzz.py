@@ -27,7 +27,6 @@ import struct
 import sys
 import time
 
-import ros_env  # noqa: F401  (a private ROS domain before rclpy starts)
 
 import pytest  # noqa: E402
 import rclpy  # noqa: E402

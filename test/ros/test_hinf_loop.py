@@ -11,8 +11,6 @@ import time
 import numpy as np
 import pytest
 
-import ros_env  # noqa: F401  (isolation before rclpy starts)
-from proc_helpers import NodeProcesses, ros_args
 from mems_control.tools.cli.run import LoopSession, prepare_params, run_closed_loop
 from mems_control.loop.closed_loop import run_loop
 from mems_control.config.files import config_dir
@@ -186,7 +184,7 @@ def test_runtime_parameter_changes_through_the_set_parameters_service(tmp_path):
     assert metrics['rms_tracking_error']['x1'] <= TRACKING_BOUND['x1']
 
 
-def test_three_processes_complete_a_short_scenario(tmp_path):
+def test_three_processes_complete_a_short_scenario(tmp_path, node_processes, ros_args):
     """Plant, estimator and controller as separate processes on a private domain."""
     import rclpy
     from rclpy.node import Node
@@ -201,7 +199,7 @@ def test_three_processes_complete_a_short_scenario(tmp_path):
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     try:
-        with NodeProcesses() as procs:
+        with node_processes as procs:
             for name in ('estimator', 'controller', 'plant'):
                 # start_delay: time for this listener to discover the nodes before sample 0.
                 # The 300 lockstep steps take well under a second now; when Fast DDS misses

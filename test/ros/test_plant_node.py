@@ -5,13 +5,6 @@ Executors are spun in-process with bounded `spin_once` loops; every test has its
 rclpy Context. Wall-time bounds below are generous guards against hangs, not assertions on
 speed (except the realtime rate test, whose bound is stated).
 """
-import os
-
-# Isolation before rclpy is initialized: a private domain per test process, this host only.
-from ros_env import DOMAIN_ID  # noqa: E402  (a private domain, claimed by lock file)
-os.environ['ROS_DOMAIN_ID'] = str(DOMAIN_ID)
-os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-
 import contextlib  # noqa: E402
 import math  # noqa: E402
 import signal  # noqa: E402
@@ -35,7 +28,6 @@ from mems_sim.integrate import NoiseModel  # noqa: E402
 from mems_sim.models import make_model  # noqa: E402
 from mems_control.ros.plant_node import PlantNode  # noqa: E402
 from mems_sim.simulator import PlantSimulator  # noqa: E402
-from proc_helpers import NodeProcess, ros_args, run_node  # noqa: E402
 
 NS = 1_000_000_000
 QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -107,7 +99,7 @@ class Loop:
 
     def __init__(self, executor='events'):
         self.ctx = rclpy.context.Context()
-        rclpy.init(context=self.ctx, domain_id=DOMAIN_ID)
+        rclpy.init(context=self.ctx)
         self.ex = (EventsExecutor(context=self.ctx) if executor == 'events'
                    else SingleThreadedExecutor(context=self.ctx))
         self.nodes = []
@@ -521,7 +513,7 @@ def test_microactuator_contact_ends_run(loop):
 # process entry
 # --------------------------------------------------------------------------------------------
 
-def run_plant(tmp_path, yaml_text, timeout=60):
+def run_plant(run_node, ros_args, tmp_path, yaml_text, timeout=60):
     path = tmp_path / 'BAD.yaml'
     path.write_text(yaml_text)
     return run_node('plant', *ros_args(path), timeout=timeout, cwd=str(tmp_path)), path
@@ -537,13 +529,13 @@ def assert_clean_error(p, *needles):
 
 
 @pytest.mark.parametrize('text', ['plant: [unclosed\n', 'plant: {a: 1\n'])
-def test_malformed_yaml_clean_error(tmp_path, text):
-    p, path = run_plant(tmp_path, text)
+def test_malformed_yaml_clean_error(tmp_path, text, run_node, ros_args):
+    p, path = run_plant(run_node, ros_args, tmp_path, text)
     assert_clean_error(p, str(path))
     assert 'yaml' in p.stderr.lower()
 
 
-def test_missing_params_file_clean_error(tmp_path):
+def test_missing_params_file_clean_error(tmp_path, run_node, ros_args):
     p = run_node('plant', *ros_args(tmp_path / 'nothere.yaml'))
     assert_clean_error(p, 'nothere.yaml')
 
@@ -558,18 +550,18 @@ def test_missing_params_file_clean_error(tmp_path):
     ('    dt: -1.0\n', ['dt']),
     ('    dropout: 1.5\n', ['dropout']),
 ])
-def test_bad_parameter_file_clean_error(tmp_path, body, needles):
-    p, _ = run_plant(tmp_path, 'plant:\n  ros__parameters:\n' + body)
+def test_bad_parameter_file_clean_error(tmp_path, body, needles, run_node, ros_args):
+    p, _ = run_plant(run_node, ros_args, tmp_path, 'plant:\n  ros__parameters:\n' + body)
     assert_clean_error(p, *needles)
 
 
 @pytest.mark.parametrize('sig,mode', [(signal.SIGTERM, 'lockstep'), (signal.SIGINT, 'realtime'),
                                       (signal.SIGTERM, 'realtime')])
-def test_signal_ends_running_plant_cleanly(sig, mode):
+def test_signal_ends_running_plant_cleanly(sig, mode, node_process, ros_args):
     """A plant process looping with an in-process controller: SIGTERM/SIGINT → exit 0, no
     traceback."""
-    proc = NodeProcess('plant', *ros_args(params={'mode': mode, 'start_delay': 0.05},
-                                          remaps={'__node': 'plant_proc'}))
+    proc = node_process('plant', *ros_args(params={'mode': mode, 'start_delay': 0.05},
+                                           remaps={'__node': 'plant_proc'}))
     try:
         with ros_loop() as lp:
             ctrl = lp.controller(lambda c, s, y: 0.1, name='proc_controller')

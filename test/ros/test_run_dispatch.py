@@ -3,7 +3,6 @@
 bit, every callback run; and a stop flag ends it early with the loop still consistent."""
 import numpy as np
 
-import ros_env  # noqa: F401  (isolation before rclpy starts)
 from mems_control.tools.cli.run import LoopSession, prepare_params
 
 

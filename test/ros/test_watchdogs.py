@@ -13,7 +13,6 @@ import math
 import numpy as np
 import pytest
 
-import ros_env  # noqa: F401  (isolation before rclpy starts)
 import rclpy  # noqa: E402
 import rclpy.context  # noqa: E402
 from builtin_interfaces.msg import Time  # noqa: E402

@@ -5,19 +5,18 @@ import os
 import subprocess
 import sys
 
-import ros_env  # noqa: F401  (isolation before rclpy starts)
 from mems_control.tools.cli.run import LoopSession, prepare_params
 
 SECTIONS = ('machine', 'riccati', 'riccati_1khz', 'controller_tick', 'kf_step', 'lockstep',
             'realtime', 'targets')
 
 
-def test_mems_bench_quick_writes_the_table_and_valid_json(tmp_path):
+def test_mems_bench_quick_writes_the_table_and_valid_json(tmp_path, node_env):
     out = tmp_path / 'bench.json'
     proc = subprocess.run(
         [sys.executable, '-m', 'mems_control.tools.cli.main', 'bench', '--quick', '--json', str(out),
          '--domain', os.environ['ROS_DOMAIN_ID']],
-        env=ros_env.subprocess_env(), capture_output=True, text=True, timeout=600)
+        env=node_env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert 'Traceback' not in proc.stderr, proc.stderr[-3000:]
     for needle in ('per-tick Riccati', 'controller tick', 'H-inf KF step', 'lockstep',
@@ -84,9 +83,9 @@ def test_plant_stats_file_and_latency_diagnostics(tmp_path):
     assert summary['qos_depth'] == 1 and summary['cpu_s'] > 0
 
 
-def test_mems_bench_help():
+def test_mems_bench_help(node_env):
     proc = subprocess.run([sys.executable, '-m', 'mems_control.tools.cli.main', 'bench', '--help'],
-                          env=ros_env.subprocess_env(), capture_output=True, text=True,
+                          env=node_env, capture_output=True, text=True,
                           timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert '--soak' in proc.stdout and '--json' in proc.stdout

@@ -29,17 +29,14 @@ import time
 
 import pytest
 
-import ros_env  # noqa: F401  (isolation before rclpy starts)
 import rclpy  # noqa: E402
 import rclpy.context  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from proc_helpers import NodeProcesses, ros_args  # noqa: E402
 from rclpy.experimental import EventsExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
-from test_hinf_loop import TRACKING_BOUND  # noqa: E402
 
 from mems_control.config.files import load_scenario, resolve_scenario  # noqa: E402
 from mems_control.ros.runtime import close_ros  # noqa: E402
@@ -52,7 +49,7 @@ DT_NS = 10_000_000            # sampling period of vdp_duffing.yaml (0.01)
 RATE = 100.0                  # realtime plant: one simulated unit per wall second
 WATCHDOG = 4                  # controller watchdog_periods (the default)
 DETECT_PERIODS = 5            # issue #6: the safe command within 5 control periods
-BOUND = TRACKING_BOUND['x1']
+BOUND = 0.02                  # acceptance bound of x1 (test_hinf_loop.TRACKING_BOUND)
 WINDOW = 1.0                  # simulated units of the tracking RMS
 RECOVERY = 15.0               # simulated units (module docstring)
 OUTAGE = 2.0                  # wall seconds a killed node stays dead
@@ -160,8 +157,8 @@ class Listener:
 class FaultLoop:
     """The three node processes and the listener; `expected` are those that must be running."""
 
-    def __init__(self, procs, listener, tmp_path):
-        self.procs, self.lis, self.tmp = procs, listener, tmp_path
+    def __init__(self, procs, ros_args, listener, tmp_path):
+        self.procs, self.ros_args, self.lis, self.tmp = procs, ros_args, listener, tmp_path
         self.expected = set()
         self.starts = collections.Counter()
         self.figures = {}
@@ -171,7 +168,7 @@ class FaultLoop:
         params = dict(NODE_PARAMS[name])
         if name == 'plant':
             params['stats_file'] = str(self.tmp / f'plant_stats_{self.starts[name]}.json')
-        self.procs.start(name, *ros_args(resolve_scenario(SCENARIO), params))
+        self.procs.start(name, *self.ros_args(resolve_scenario(SCENARIO), params))
         self.expected.add(name)
         return time.monotonic()
 
@@ -239,11 +236,11 @@ class FaultLoop:
 
 
 @pytest.fixture
-def loop(tmp_path):
-    with NodeProcesses() as procs:
+def loop(tmp_path, node_processes, ros_args):
+    with node_processes as procs:
         listener = Listener()
         try:
-            yield FaultLoop(procs, listener, tmp_path)
+            yield FaultLoop(procs, ros_args, listener, tmp_path)
         finally:
             listener.close()
 

@@ -1,12 +1,16 @@
-"""ament_python layout (DESIGN.md §4, §5): package.xml, setup.cfg, and a real `colcon build`
-of a copy of the package whose installed `mems_plant` starts and stops cleanly.
+"""The ament_python layout: package.xml, setup.cfg and a real `colcon build`.
+
+package.xml must declare what the package and its tests import; the installed `mems_plant` of
+a built copy of the package must start and stop cleanly.
 
 The build takes ~5–60 s; every subprocess here is bounded by a timeout, and the tests carry
 a `timeout` mark when pytest-timeout is installed.
 """
+import ast
 import configparser
 import glob
 import os
+import pathlib
 import shutil
 import signal
 import subprocess
@@ -18,8 +22,6 @@ import pytest
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 PKG = 'mems_control'
-from ros_env import DOMAIN_ID  # noqa: E402  (a private domain, claimed by lock file)
-from proc_helpers import NodeProcess, ros_args  # noqa: E402
 BUILD_TIMEOUT = 600
 
 try:
@@ -34,6 +36,22 @@ EXEC_DEPENDS = {'rclpy', 'std_msgs', 'sensor_msgs', 'diagnostic_msgs', 'rosgraph
 EXECUTABLES = ('mems_plant', 'mems_estimator', 'mems_controller', 'mems')
 COPY = ('package.xml', 'setup.py', 'setup.cfg', 'resource', 'config', 'mems_sim',
         'mems_control')
+# rosdep keys of the imported modules that have one (a ROS package's key is its name)
+ROSDEP_KEYS = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'yaml': 'python3-yaml',
+               'matplotlib': 'python3-matplotlib', 'ruamel': 'python3-ruamel.yaml',
+               'pytest': 'python3-pytest', 'hypothesis': 'python3-hypothesis',
+               'flake8': 'python3-flake8', 'pydocstyle': 'python3-pydocstyle'}
+ROS_PACKAGES = {'rclpy', 'ament_index_python', 'builtin_interfaces', 'rcl_interfaces',
+                'diagnostic_msgs', 'rosgraph_msgs', 'sensor_msgs', 'std_msgs'}
+# imported, but not declared in package.xml, and why
+UNDECLARED = {'rosbags': 'no rosdep key: pip (README)', 'mcap': 'no rosdep key: pip (README)',
+              'filterpy': 'no rosdep key: pip (README)',
+              'numba': 'optional: mems_sim.jit falls back to plain Python',
+              'PIL': 'comes with python3-matplotlib',
+              'pytest_timeout': 'optional: a timeout mark when installed'}
+# run by test/core/test_lint.py as `python -m TOOL`, not imported
+LINTERS = ('flake8', 'pydocstyle')
+LOCAL = {'mems_control', 'mems_sim'}      # and the modules under test/
 
 
 # --------------------------------------------------------------------------------------------
@@ -50,6 +68,49 @@ def test_package_xml():
     assert root.findtext('export/build_type') == 'ament_python'
     for tag in ('version', 'description', 'maintainer', 'license'):
         assert (root.findtext(tag) or '').strip(), f'package.xml needs <{tag}>'
+
+
+def imported_modules(*folders):
+    """Top-level names of the modules imported anywhere in `folders` (outside the stdlib)."""
+    names = set()
+    for folder in folders:
+        for path in pathlib.Path(REPO, folder).rglob('*.py'):
+            for node in ast.walk(ast.parse(path.read_text(encoding='utf-8'))):
+                if isinstance(node, ast.Import):
+                    names.update(a.name.split('.')[0] for a in node.names)
+                elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                    names.add(node.module.split('.')[0])
+    local = {p.stem for p in pathlib.Path(REPO, 'test').rglob('*.py')}
+    return names - set(sys.stdlib_module_names) - LOCAL - local
+
+
+def declared(*tags):
+    """Return the keys of package.xml's dependency elements named `tags`."""
+    root = ET.parse(os.path.join(REPO, 'package.xml')).getroot()
+    return {e.text.strip() for tag in tags for e in root.findall(tag)}
+
+
+def rosdep_key(module):
+    """Return the rosdep key of a top-level module; None if it has none (UNDECLARED: why)."""
+    if module in ROS_PACKAGES:
+        return module
+    if module in UNDECLARED:
+        return None
+    assert module in ROSDEP_KEYS, (f'{module} is imported: add its rosdep key to ROSDEP_KEYS '
+                                   'or say in UNDECLARED why package.xml does not declare it')
+    return ROSDEP_KEYS[module]
+
+
+def test_package_xml_declares_what_the_package_imports():
+    keys = {rosdep_key(m) for m in imported_modules('mems_control', 'mems_sim')} - {None}
+    missing = keys - declared('exec_depend', 'depend')
+    assert not missing, f'package.xml lacks exec_depend {sorted(missing)}'
+
+
+def test_package_xml_declares_what_the_tests_import_and_run():
+    keys = {rosdep_key(m) for m in (*imported_modules('test'), *LINTERS)} - {None}
+    missing = keys - declared('test_depend', 'exec_depend', 'depend')
+    assert not missing, f'package.xml lacks test_depend {sorted(missing)}'
 
 
 def test_setup_cfg_and_resource_marker():
@@ -113,14 +174,14 @@ def test_colcon_build_layout(built):
 
 
 def installed_env(built):
+    """Return this process's environment (private domain), the install's site-packages."""
     site = glob.glob(str(built / 'lib' / 'python3.*' / 'site-packages'))[0]
-    env = dict(os.environ, PYTHONPATH=site, ROS_DOMAIN_ID=str(DOMAIN_ID),
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    return env, site
+    return dict(os.environ, PYTHONPATH=site), site
 
 
 @slow
-def test_built_plant_runs_from_install_and_stops_on_sigterm(built, tmp_path):
+def test_built_plant_runs_from_install_and_stops_on_sigterm(built, tmp_path, ros_domain,
+                                                            node_process, ros_args):
     env, site = installed_env(built)
     # the built copy, not the source tree, is what runs
     p = subprocess.run([sys.executable, '-c', 'import mems_sim; print(mems_sim.__file__)'],
@@ -128,10 +189,10 @@ def test_built_plant_runs_from_install_and_stops_on_sigterm(built, tmp_path):
     assert p.returncode == 0 and p.stdout.strip().startswith(site), (p.stdout, p.stderr)
 
     exe = str(built / 'lib' / PKG / 'mems_plant')
-    proc = NodeProcess('mems_plant', argv=[exe, *ros_args(remaps={'__node': 'plant_built'})],
-                       env=env, cwd=str(tmp_path))
+    proc = node_process('mems_plant', argv=[exe, *ros_args(remaps={'__node': 'plant_built'})],
+                        env=env, cwd=str(tmp_path))
     try:
-        up = wait_for_node('plant_built', proc, 30.0)
+        up = wait_for_node('plant_built', proc, ros_domain, 30.0)
         assert proc.running, proc.describe()
         assert up, 'the built mems_plant never appeared on the ROS graph'
         proc.stop(signal.SIGTERM, timeout=15)
@@ -140,12 +201,12 @@ def test_built_plant_runs_from_install_and_stops_on_sigterm(built, tmp_path):
     proc.assert_clean_exit()
 
 
-def wait_for_node(name, proc, timeout):
+def wait_for_node(name, proc, domain, timeout):
     """Poll the ROS graph (private domain) until node `name` shows up or the process ends."""
     import rclpy
     import rclpy.context
     ctx = rclpy.context.Context()
-    rclpy.init(context=ctx, domain_id=DOMAIN_ID)
+    rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node('packaging_probe', context=ctx)
     try:
         end = time.monotonic() + timeout

@@ -19,7 +19,6 @@ import tempfile
 import numpy as np
 import pytest
 
-import ros_env  # noqa: F401  (a private ROS domain before rclpy starts)
 from mems_control.tools.cli.run import LoopSession, prepare_params
 
 TRACKING_BOUND_X1 = 0.02       # test_hinf_loop.TRACKING_BOUND['x1']
@@ -254,14 +253,14 @@ OUT_OF_RANGE = {'estimator': 'command_wait', 'controller': 'u_max', 'recorder': 
 
 @pytest.mark.parametrize('node', list(MODULES))
 @pytest.mark.parametrize('case', list(BAD_FILES))
-def test_a_bad_parameter_file_ends_with_one_clear_message(tmp_path, node, case):
+def test_a_bad_parameter_file_ends_with_one_clear_message(tmp_path, node, case, node_env):
     import subprocess
     import sys
     text, words = BAD_FILES[case]
     path = tmp_path / f'{case}.yaml'
     path.write_text(text.format(node=node, param=OUT_OF_RANGE[node]))
     p = subprocess.run([sys.executable, '-m', MODULES[node], '--ros-args', '--params-file',
-                        str(path)], env=ros_env.subprocess_env(), cwd=str(tmp_path),
+                        str(path)], env=node_env, cwd=str(tmp_path),
                        capture_output=True, text=True, timeout=60)
     assert p.returncode != 0 and 'Traceback' not in p.stderr, p.stderr
     lines = [ln for ln in p.stderr.splitlines() if ln.startswith('error:')]
@@ -270,14 +269,14 @@ def test_a_bad_parameter_file_ends_with_one_clear_message(tmp_path, node, case):
         assert w.format(param=OUT_OF_RANGE[node]) in lines[0], (w, lines[0])
 
 
-def test_sigint_ends_the_recorder_cleanly_under_the_events_executor(tmp_path):
+def test_sigint_ends_the_recorder_cleanly_under_the_events_executor(tmp_path, node_env):
     import signal
     import subprocess
     import sys
     import time
     proc = subprocess.Popen([sys.executable, '-m', MODULES['recorder'], '--executor', 'events',
                              '--ros-args', '-p', f'output:={tmp_path / "bag"}'],
-                            env=ros_env.subprocess_env(), stdout=subprocess.PIPE,
+                            env=node_env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
         end = time.monotonic() + 30

@@ -14,8 +14,6 @@ import numpy as np
 import pytest
 import yaml
 
-import ros_env  # noqa: F401  (isolation before rclpy starts)
-from proc_helpers import NodeProcess, ros_args
 from mems_control.tools.bag_io import BagError, bag_metrics, read_run
 from mems_control.tools.cli.main import main
 from mems_control.tools.cli.replay import build_estimator, estimator_section, replay, score
@@ -254,8 +252,8 @@ def test_compare_puts_hinf_and_lqr_side_by_side(recorded, lqr_run, tmp_path, cap
 
 
 # -- the recorder as a process ----------------------------------------------------------------
-def _recorder(bag, storage, namespace='/dev7'):
-    return NodeProcess('mems_control.ros.recorder_node', *ros_args(
+def _recorder(node_process, ros_args, bag, storage, namespace='/dev7'):
+    return node_process('mems_control.ros.recorder_node', *ros_args(
         params={'output': bag, 'storage': storage, 'flush_period': 0.2,
                 'topics': ['measurement', 'true_state', '/clock']},
         remaps={'__ns': namespace}), name='recorder')
@@ -337,9 +335,10 @@ def _check_prefix(bag, at_least):
 
 
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
-def test_sigkill_leaves_a_bag_readable_up_to_the_last_chunk(tmp_path, storage):
+def test_sigkill_leaves_a_bag_readable_up_to_the_last_chunk(tmp_path, storage, node_process,
+                                                            ros_args):
     bag = tmp_path / 'killed'
-    proc = _recorder(bag, storage)
+    proc = _recorder(node_process, ros_args, bag, storage)
     feeder = _Publisher()
     try:
         feeder.wait_connected(proc)
@@ -360,9 +359,9 @@ def test_sigkill_leaves_a_bag_readable_up_to_the_last_chunk(tmp_path, storage):
 
 
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
-def test_sigterm_closes_the_bag_completely(tmp_path, storage):
+def test_sigterm_closes_the_bag_completely(tmp_path, storage, node_process, ros_args):
     bag = tmp_path / 'stopped'
-    proc = _recorder(bag, storage)
+    proc = _recorder(node_process, ros_args, bag, storage)
     feeder = _Publisher()
     try:
         feeder.wait_connected(proc)
