@@ -6,7 +6,7 @@ import sys
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from mems_control.tools.bench import main  # noqa: E402
+from mems_control.tools.bench.cli import main  # noqa: E402
 
 if __name__ == '__main__':
     sys.exit(main())

@@ -4,8 +4,8 @@
 Problems: Jacobians of the Van der Pol-Duffing model along an open-loop RK4 trajectory
 sampled at the controller tick (1 kHz), B = [0,0,0,1]^T, Q = I, r = 0.01, rho = 6. Calls are
 interleaved (order alternating) in one process. No rclpy. The code lives in
-`mems_control.tools.bench` (`benchmark_riccati`), where `mems bench` runs it on a recorded
-closed-loop trajectory too. Usage: python scripts/bench_riccati.py [--n 2000] [--seed 1]
+`mems_control.tools.bench.numerics` (`benchmark_riccati`), where `mems bench` runs it on a
+recorded closed-loop trajectory too. Usage: python scripts/bench_riccati.py [--n 2000] [--seed 1]
 (seed 1 stays feasible for rho = 6; seed 0 crosses rho_min > 6 for a while)
 """
 import argparse
@@ -14,13 +14,10 @@ import sys
 
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
-try:
-    from mems_control.tools.bench import benchmark_riccati, format_riccati_table, simulate_states  # noqa
-except ImportError:  # running from a source checkout
-    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    from mems_control.tools.bench import benchmark_riccati, format_riccati_table, simulate_states  # noqa
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-format_table = format_riccati_table
+from mems_control.tools.bench.numerics import benchmark_riccati  # noqa: E402
+from mems_control.tools.bench.table import format_riccati_table  # noqa: E402
 
 
 def main(argv=None):

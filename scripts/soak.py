@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Soak run (issue #6): plant (realtime), estimator and controller as three processes for
+"""Soak run: plant (realtime), estimator and controller as three processes for
 `--minutes` at `--rate` Hz, from a source checkout.
 
 Reports per node the RSS (/proc/PID/status VmRSS, sampled every `--sample-period` s) at the
@@ -7,7 +7,7 @@ start, after the warm-up and at the end, its growth after the warm-up and its sl
 plant's deadline misses (ticks whose sample was not answered before the next tick) and
 in-time fraction, the sense→actuate latency p50/p99 (the plant's `stats_file`); the nodes'
 rejected inputs and counters from their last /diagnostics. The runner is `mems bench`'s
-(`mems_control.tools.bench.bench_soak`). Not a test: nothing is asserted.
+(`mems_control.tools.bench.realtime.bench_soak`). Not a test: nothing is asserted.
 
     python scripts/soak.py [--minutes 10] [--rate 250] [--json FILE]
 """
@@ -19,7 +19,10 @@ import sys
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from mems_control.tools.bench import _json_default, bench_soak, format_soak, machine_info  # noqa: E402
+from mems_control.tools.bench.cli import json_default  # noqa: E402
+from mems_control.tools.bench.realtime import bench_soak  # noqa: E402
+from mems_control.tools.bench.suite import machine_info  # noqa: E402
+from mems_control.tools.bench.table import format_soak  # noqa: E402
 
 
 def main(argv=None):
@@ -30,7 +33,8 @@ def main(argv=None):
     parser.add_argument('--sample-period', type=float, default=5.0,
                         help='wall seconds between RSS samples (default 5)')
     parser.add_argument('--reliable', action='store_true',
-                        help='reliable QoS on the loop topics (default best effort, as mems bench)')
+                        help='reliable QoS on the loop topics (default best effort, as '
+                        'mems bench)')
     parser.add_argument('--qos-depth', type=int, default=1,
                         help='history depth of the loop topics (default 1)')
     parser.add_argument('--domain', type=int,
@@ -49,7 +53,7 @@ def main(argv=None):
     print(format_soak(res))
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as fh:
-            json.dump(res, fh, indent=2, default=_json_default)
+            json.dump(res, fh, indent=2, default=json_default)
     return 0
 
 

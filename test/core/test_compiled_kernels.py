@@ -4,7 +4,7 @@ Tolerances, stated:
 * RK4 period kernels (`mems_sim.models.rk4_kernels`): bit-identical compiled vs plain Python.
 * `small_eig.eig_real` vs LAPACK dgeev: largest real part and largest |Re| within
   1e-12·max(1, ‖A‖_max·n).
-* Riccati (`riccati_kernels`): the assembled H3 bit-identical to the reference's S·v for one
+* Riccati (`riccati.kernels`): the assembled H3 bit-identical to the reference's S·v for one
   input; Newton–Kleinman + verification from the same start: the same verdicts and step
   count, P and K within 1e-12 relative (Frobenius).
 * H∞ KF (`hinf_kf_kernels`): Φ and P⁻ within 1e-12 relative of the numpy path; x̂ and P of
@@ -83,7 +83,7 @@ def test_microactuator_rk4_kernel_bit_identical_to_plain_python():
 
 # ----------------------------------------------------------------------------- eig
 def test_eig_real_matches_lapack_on_random_matrices():
-    from mems_control.numerics.small_eig import eig_real
+    from mems_control.numerics.riccati.small_eig import eig_real
     rng = np.random.default_rng(13)
     complex_pairs = 0
     for i in range(4000):
@@ -104,13 +104,14 @@ def test_eig_real_matches_lapack_on_random_matrices():
 
 # ----------------------------------------------------------------------------- Riccati
 def vdp_problem(rng):
-    from mems_control.tools.bench import vdp_duffing_jacobian
-    return vdp_duffing_jacobian(rng.uniform(-1.5, 1.5, 4)), np.array([[0.0], [0.0], [0.0], [1.0]])
+    from mems_sim.models import VdpDuffing
+    jacobian = VdpDuffing().jacobian
+    return jacobian(rng.uniform(-1.5, 1.5, 4)), np.array([[0.0], [0.0], [0.0], [1.0]])
 
 
 def test_assemble_hamiltonian_equals_the_reference_buffer():
-    from mems_control.numerics.riccati import PerTickRiccatiSolver
-    from mems_control.numerics.riccati_kernels import assemble_hamiltonian
+    from mems_control.numerics.riccati.per_tick import PerTickRiccatiSolver
+    from mems_control.numerics.riccati.kernels import assemble_hamiltonian
     rng = np.random.default_rng(14)
     for _ in range(200):
         A, B = vdp_problem(rng)
@@ -130,8 +131,9 @@ def test_assemble_hamiltonian_equals_the_reference_buffer():
 
 
 def test_newton_verify_equals_newton_and_fast_verify():
-    from mems_control.numerics.riccati import PSD_RTOL, STAB_RTOL, PerTickRiccatiSolver
-    from mems_control.numerics.riccati_kernels import newton_verify
+    from mems_control.numerics.riccati.care import PSD_RTOL, STAB_RTOL
+    from mems_control.numerics.riccati.kernels import newton_verify
+    from mems_control.numerics.riccati.per_tick import PerTickRiccatiSolver
     rng = np.random.default_rng(15)
     verdicts = set()
     for i in range(300):
@@ -167,8 +169,9 @@ def test_newton_verify_equals_newton_and_fast_verify():
 
 
 def test_per_tick_solver_sequence_same_on_both_paths():
-    from mems_control.tools.bench import vdp_duffing_jacobian
-    from mems_control.numerics.riccati import PerTickRiccatiSolver
+    from mems_control.numerics.riccati.per_tick import PerTickRiccatiSolver
+    from mems_sim.models import VdpDuffing
+    jacobian = VdpDuffing().jacobian
     x = np.array([1.0, 0.5, 0.3, -0.2])
     runs = []
     for use_reference in (False, True):
@@ -176,7 +179,7 @@ def test_per_tick_solver_sequence_same_on_both_paths():
             s = PerTickRiccatiSolver()
             sols = []
             for k in range(400):
-                A = vdp_duffing_jacobian(x + 0.4 * math.sin(0.05 * k) * np.ones(4))
+                A = jacobian(x + 0.4 * math.sin(0.05 * k) * np.ones(4))
                 B = np.array([[0.0], [0.0], [0.0], [math.cos(0.03 * k)]])   # crosses zero
                 sols.append(s.solve(A, B, np.eye(4), 0.01, 6.0))
             runs.append((sols, (s.fast_ok, s.fallbacks, s.failures, s.newton_steps,
@@ -250,7 +253,7 @@ def test_measurement_update_matches_the_reference(theta):
 
 # ----------------------------------------------------------------------------- loop
 def test_closed_loop_on_both_paths_agrees_with_the_same_counters():
-    from mems_control.tools.bench import build_core
+    from mems_control.tools.bench.problems import build_core
     from mems_control.loop.closed_loop import run_loop
     from mems_control.loop.metrics import run_metrics
     outs, counters = [], []

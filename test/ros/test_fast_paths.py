@@ -102,7 +102,7 @@ def test_plant_simulator_trajectory_identical_on_both_paths(generic_only):
 
 
 def test_closed_loop_identical_on_both_paths(generic_only):
-    from mems_control.tools.bench import build_core
+    from mems_control.tools.bench.problems import build_core
     from mems_control.loop.closed_loop import run_loop
     outs = []
     for fast in (True, False):

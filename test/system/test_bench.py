@@ -55,7 +55,7 @@ def test_mems_bench_quick_writes_the_table_and_valid_json(tmp_path, node_env):
 
 
 def test_targets_take_the_median_of_the_repeated_1khz_runs():
-    from mems_control.tools.bench import median_realtime
+    from mems_control.tools.bench.targets import median_realtime
     runs = [{'rate_hz': 1000.0, 'executor': 'events', 'in_time_fraction': f, 'id': i}
             for i, f in enumerate((0.991, 0.985, 0.995))]
     runs.append({'rate_hz': 1000.0, 'executor': 'single', 'in_time_fraction': 0.01, 'id': 9})

@@ -30,7 +30,7 @@ def build_parser():
                      'numerics (lockstep only)')
     sub.add_parser('scenarios', help='list the scenarios in config/')
     _add_bag_commands(sub)
-    from mems_control.tools.bench import add_arguments as add_bench_arguments
+    from mems_control.tools.bench.cli import add_arguments as add_bench_arguments
     add_bench_arguments(sub.add_parser('bench', help='benchmark table (Riccati, ticks, '
                                        'lockstep and realtime loops) beside the baselines'))
     return parser
@@ -74,7 +74,7 @@ def main(argv=None):
             module = importlib.import_module(f'mems_control.tools.cli.{args.command}')
             return getattr(module, f'cmd_{args.command}')(args)
         if args.command == 'bench':
-            from mems_control.tools.bench import cmd_bench
+            from mems_control.tools.bench.cli import cmd_bench
             return cmd_bench(args)
         if args.command == 'scenarios':
             from mems_control.config.files import config_dir, scenario_names

@@ -1,0 +1,69 @@
+"""`mems bench`: the loop's speed, each figure measured beside its baseline in the same run."""
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from mems_control.tools.bench.realtime import REALTIME_RATES
+from mems_control.tools.bench.suite import run_bench
+from mems_control.tools.bench.table import format_table
+
+
+def add_arguments(parser):
+    """`mems bench`'s options on `parser`."""
+    parser.add_argument('--json', metavar='FILE', help='write the results as JSON')
+    parser.add_argument('--quick', action='store_true',
+                        help='tiny sizes (a smoke test, ~30 s): not for the figures')
+    parser.add_argument('--no-realtime', action='store_true',
+                        help='skip the three-process realtime runs')
+    parser.add_argument('--rates', type=float, nargs='+', default=list(REALTIME_RATES),
+                        help='realtime plant rates in Hz (default 250 500 1000)')
+    parser.add_argument('--seconds', type=float,
+                        help='wall seconds per realtime run (default 6; quick 1.5)')
+    parser.add_argument('--repeats', type=int, default=3,
+                        help='runs of the 1 kHz EventsExecutor configuration (default 3; the '
+                        'targets take the median run)')
+    parser.add_argument('--soak', type=float, default=0.0, metavar='SECONDS',
+                        help='also a long 1 kHz realtime run sampling RSS (e.g. 300)')
+    parser.add_argument('--reliable', action='store_true',
+                        help='realtime runs with reliable QoS (default best effort)')
+    parser.add_argument('--qos-depth', type=int, default=1,
+                        help='history depth of the loop topics in the realtime runs (default 1)')
+    parser.add_argument('--baseline-executor', choices=('single',), default='single',
+                        help='executor of the realtime baseline runs')
+    parser.add_argument('--domain', type=int,
+                        help='ROS_DOMAIN_ID of the realtime node processes (default: a '
+                        'private one, 150 + pid %% 50)')
+    return parser
+
+
+def cmd_bench(args):
+    """Run the bench with the parsed `args`, print the table, write the JSON."""
+    def log(msg):
+        print(msg, file=sys.stderr, flush=True)
+    res = run_bench(quick=args.quick, realtime=not args.no_realtime, rates=tuple(args.rates),
+                    seconds=args.seconds, soak=args.soak, reliable=args.reliable,
+                    qos_depth=args.qos_depth, baseline_executor=args.baseline_executor,
+                    domain=args.domain, log=log, repeats=max(1, args.repeats))
+    print(format_table(res))
+    if args.json:
+        with open(args.json, 'w', encoding='utf-8') as fh:
+            json.dump(res, fh, indent=2, default=json_default)
+    return 0
+
+
+def json_default(o):
+    """JSON form of numpy scalars and arrays (else the string)."""
+    if hasattr(o, 'item'):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def main(argv=None):
+    """`mems bench` as a program."""
+    parser = add_arguments(argparse.ArgumentParser(prog='mems bench', description=__doc__
+                                                   .split('\n\n')[0]))
+    return cmd_bench(parser.parse_args(argv))
