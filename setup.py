@@ -16,8 +16,10 @@ setup(
     ],
     # The ROS client libraries are deliberately not listed: on a Jazzy install they come from
     # the system, in a virtual environment from requirements-ros.txt (PyPI wheels).
-    install_requires=['numpy', 'scipy', 'PyYAML', 'rosbags', 'matplotlib'],
-    python_requires='>=3.10',
+    # rosbags (typestore, reader) and mcap (writer) pinned: bag_writer relies on their APIs
+    install_requires=['numpy', 'scipy', 'PyYAML', 'rosbags==0.11.9', 'mcap==1.6.0',
+                      'matplotlib'],
+    python_requires='>=3.11',
     zip_safe=True,
     maintainer='mems_control developers',
     maintainer_email='mems-control@example.org',

@@ -1,19 +1,19 @@
-"""The `recorder` node: writes the loop's topics to a rosbag2 bag (DESIGN.md §5).
+"""The `recorder` node: writes the loop's topics to a rosbag2 bag.
 
-Subscribes every topic of `topics` (default: all of §5 — measurement, voltage_command,
+Subscribes every topic of `topics` (default: all loop topics — measurement, voltage_command,
 state_estimate, setpoint, true_state, /diagnostics, /clock). Relative names resolve in the
 node's namespace (`--ros-args -r __ns:=/dev1` records /dev1/measurement …, and the absolute
 /diagnostics, /clock). The subscriptions are raw (`raw=True`): the CDR bytes are stored as
 received, never decoded and re-encoded, with the topic's type, type hash and the QoS profiles
 its publishers offer (`offered_qos_profiles`). A topic enters the bag with its first message;
-an entry `name:pkg/msg/Type` fixes a type, otherwise a topic outside §5 is subscribed once the
+an entry `name:pkg/msg/Type` fixes a type, otherwise another topic is subscribed once the
 graph shows its type.
 
-The bag is rosbag2 metadata version 9, written with the `rosbags` library (MCAP by default,
+The bag is rosbag2 metadata version 9 (`mems_control.ros.bag_writer`: MCAP by default,
 `storage:=sqlite3` as option), timestamps = receive time of the node's clock (wall time, or
 /clock with use_sim_time). Every `flush_period` wall seconds the data go to disk and
-metadata.yaml is refreshed (`mems_control.ros.bag_writer`): a recorder killed with SIGKILL leaves
-a bag readable up to that point; SIGINT/SIGTERM close it completely (summary, metadata).
+metadata.yaml is refreshed: a recorder killed with SIGKILL leaves a bag readable up to that
+point; SIGINT/SIGTERM close it completely (summary, metadata).
 
     ros2 run mems_control mems_recorder --ros-args -p output:=run1 [-p storage:=sqlite3]
 """
@@ -28,7 +28,7 @@ from mems_control.config.schema import ConfigError, Param
 from mems_control.ros.parameters import ParameterSet
 from mems_control.ros.ros_io import NS_PER_S, loop_qos
 
-# Topic (as the loop nodes name it) -> message type (DESIGN.md §5).
+# Topic (as the loop nodes name it) -> message type.
 LOOP_TOPIC_TYPES = {
     'measurement': 'sensor_msgs/msg/JointState',
     'voltage_command': 'sensor_msgs/msg/JointState',
@@ -86,28 +86,21 @@ def message_class(msgtype):
         raise ValueError(f'message type {msgtype!r} is not installed') from None
 
 
-def rosbags_qos(profile):
-    """rclpy QoSProfile -> rosbags Qos (the enums share their values with rmw's)."""
-    from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
-                                    QosReliability, QosTime)
-
-    def enum(cls, value, unknown):
-        try:
-            return cls(int(value))
-        except ValueError:
-            return unknown
-
+def qos_dict(profile):
+    """An rclpy QoSProfile as the rosbag2 (version 9) metadata lists offered profiles."""
     def dur(d):
         ns = d.nanoseconds
-        return QosTime(ns // NS_PER_S, ns % NS_PER_S)
+        return {'sec': ns // NS_PER_S, 'nsec': ns % NS_PER_S}
 
-    return Qos(enum(QosHistory, profile.history, QosHistory.UNKNOWN), int(profile.depth),
-               enum(QosReliability, profile.reliability, QosReliability.UNKNOWN),
-               enum(QosDurability, profile.durability, QosDurability.UNKNOWN),
-               dur(profile.deadline), dur(profile.lifespan),
-               enum(QosLiveliness, profile.liveliness, QosLiveliness.UNKNOWN),
-               dur(profile.liveliness_lease_duration),
-               bool(profile.avoid_ros_namespace_conventions))
+    def name(policy):
+        return getattr(policy, 'name', 'unknown').lower()
+
+    return {'history': name(profile.history), 'depth': int(profile.depth),
+            'reliability': name(profile.reliability), 'durability': name(profile.durability),
+            'deadline': dur(profile.deadline), 'lifespan': dur(profile.lifespan),
+            'liveliness': name(profile.liveliness),
+            'liveliness_lease_duration': dur(profile.liveliness_lease_duration),
+            'avoid_ros_namespace_conventions': bool(profile.avoid_ros_namespace_conventions)}
 
 
 class _Topic:
@@ -120,17 +113,19 @@ class _Topic:
 
 
 class RecorderNode(Node):
-    """Raw subscriptions → `CheckpointWriter`; `close()` (or destroy_node) ends the bag."""
+    """Raw subscriptions → `BagWriter`; `close()` (or destroy_node) ends the bag."""
 
     def __init__(self, node_name='recorder', **kwargs):
-        super().__init__(node_name, **kwargs)
+        # the parameter file's names declared at once: ParameterSet refuses unknown ones
+        super().__init__(node_name, automatically_declare_parameters_from_overrides=True,
+                         **kwargs)
         self.writer = None
         self.write_errors = 0
         self.params = ParameterSet(self, recorder_params(), self._validate)
         v = self.params.values
         from rosbags.typesys import Stores, get_typestore
 
-        from mems_control.ros.bag_writer import CheckpointWriter
+        from mems_control.ros.bag_writer import BagWriter
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
         self.qos = loop_qos(v['reliable'], depth=v['depth'])
         self.topics = {}
@@ -143,10 +138,10 @@ class RecorderNode(Node):
             raise ConfigError(f'recorder output {self.bag_path} exists already: rosbag2 bags '
                               'are never overwritten')
         try:
-            self.writer = CheckpointWriter(self.bag_path, v['storage'])
+            self.writer = BagWriter(self.bag_path, v['storage'], self.typestore)
             self.writer.set_custom_data('recorded_by', 'mems_control mems_recorder')
             self.writer.open()
-        except Exception as exc:  # rosbags' WriterError, OSError
+        except Exception as exc:  # OSError, sqlite3.Error
             raise ConfigError(f'cannot create bag {self.bag_path}: {exc}') from None
         for topic in self.topics.values():
             if topic.msgtype:
@@ -202,8 +197,7 @@ class RecorderNode(Node):
             try:
                 if topic.conn is None:
                     topic.conn = self.writer.add_connection(
-                        topic.name, topic.msgtype, typestore=self.typestore,
-                        offered_qos_profiles=self._offered_qos(topic.name))
+                        topic.name, topic.msgtype, self._offered_qos(topic.name))
                 self.writer.write(topic.conn, self.get_clock().now().nanoseconds, data)
                 topic.count += 1
             except Exception as exc:  # disk full, …: keep the node alive, report it
@@ -215,8 +209,8 @@ class RecorderNode(Node):
     def _offered_qos(self, name):
         infos = self.get_publishers_info_by_topic(name)
         if not infos:                     # the publisher left already: our own profile
-            return [rosbags_qos(self.qos)]
-        return [rosbags_qos(i.qos_profile) for i in infos]
+            return [qos_dict(self.qos)]
+        return [qos_dict(i.qos_profile) for i in infos]
 
     # -- state ------------------------------------------------------------------------------
     def connected(self, publishers=None):
@@ -254,7 +248,7 @@ class RecorderNode(Node):
 
 def main(argv=None):
     return main_for(lambda context: RecorderNode(context=context),
-                    'MEMS loop recorder node (rosbag2, rosbags library)', argv)
+                    'MEMS loop recorder node (rosbag2 bags)', argv)
 
 
 if __name__ == '__main__':
