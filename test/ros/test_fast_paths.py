@@ -16,6 +16,10 @@ from mems_sim.integrate import integrate_period, rk4_integrate
 from mems_sim.models import make_model
 from mems_sim.simulator import PlantSimulator
 
+# on purpose: a non-finite sub-step (x3 = 1e110, x3³ overflows) takes the generic report
+pytestmark = pytest.mark.filterwarnings(
+    r'ignore:(overflow|invalid value) encountered in scalar:RuntimeWarning:mems_sim\.models')
+
 
 @pytest.fixture
 def generic_only():

@@ -27,7 +27,6 @@ import struct
 import sys
 import time
 
-
 import pytest  # noqa: E402
 import rclpy  # noqa: E402
 import rclpy.context  # noqa: E402
@@ -45,6 +44,14 @@ from mems_control.ros.loop_node import FUTURE_PERIODS  # noqa: E402
 from mems_control.ros.controller_node import ControllerNode  # noqa: E402
 from mems_control.ros.estimator_node import EstimatorNode  # noqa: E402
 from mems_control.ros.plant_node import PlantNode  # noqa: E402
+
+# hostile inputs on purpose: huge finite commands, states and samples overflow the plant's and
+# the filters' arithmetic (the run ends or the input is refused, as asserted)
+pytestmark = [
+    pytest.mark.filterwarnings(
+        r'ignore:(overflow|invalid value) encountered:RuntimeWarning:mems_sim\.'),
+    pytest.mark.filterwarnings(r'ignore:overflow encountered in dot:RuntimeWarning:numpy\.linalg'),
+]
 
 NS = 1_000_000_000
 PERIOD = 10_000_000                    # dt = 0.01 of the vdp_duffing defaults, in ns
