@@ -7,7 +7,17 @@ samples.
 import numpy as np
 
 from mems_sim.integrate import NoiseModel, integrate_period
-from mems_sim.models.params import measured_indices
+
+
+def measured_indices(model, measured):
+    """(names, indices) of the measured states: `measured` (default: the model's own
+    subset) as distinct state names of `model`, or ValueError with the state names."""
+    names = tuple(model.state_names)
+    measured = tuple(measured or getattr(model, 'default_measured', ()))
+    unknown = [m for m in measured if m not in names]
+    if unknown or not measured or len(set(measured)) != len(measured):
+        raise ValueError(f'measured must be distinct names among {names}, got {list(measured)}')
+    return measured, [names.index(m) for m in measured]
 
 
 class PlantSimulator:

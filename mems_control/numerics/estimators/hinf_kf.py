@@ -44,8 +44,8 @@ from mems_control.numerics.estimators.hinf_kf_kernels import (
 from mems_control.numerics.weights import weight_matrix
 from mems_sim import jit
 from mems_sim.models.params import check_finite as check_scalar  # the one number check
-from mems_sim.models.params import measured_indices
 from mems_sim.integrate import integrate_period
+from mems_sim.simulator import measured_indices
 
 TRANSITIONS = ('rk4', 'expm')
 
