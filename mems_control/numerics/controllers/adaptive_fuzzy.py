@@ -36,8 +36,9 @@ Both are solved from the current parameters (K, K_o, Q1, Q2, r, ρ) and re-solve
 of them changes; since A, B, C are the constant Brunovsky matrices the solution does not depend
 on the state, so "solving at every tick" (section 6.2.7) gives identical matrices and is done
 only on a parameter change (`solve_each_tick=True` forces a solve per tick). P2 comes from
-`mems_control.numerics.riccati.care.solve_hinf_care(A_o, B, Q2, r, ρ, L=B)` when that module exists, else
-from scipy's CARE; either way the residual is checked (`_solve_p2`, the only call site).
+`mems_control.numerics.riccati.care.solve_hinf_care(A_o, B, Q2, r, ρ, L=B)` when that module
+exists, else from scipy's CARE; either way the residual is checked (`_solve_p2`, the only call
+site).
 
 The weights are integrated with explicit Euler over the elapsed time Δt (the derivative of
 tick k is applied at tick k+1), with the ball projection of (6.66)–(6.67) on θ_f and θ_g and
@@ -92,9 +93,8 @@ import scipy.linalg
 
 from mems_control.numerics.controllers.command_guard import SlewRateLimit
 from mems_control.numerics.controllers.fuzzy import TSFuzzyBasis, clip_to_ball, projected_step
-from mems_control.numerics.estimators.flatness_observer import (A_CHAIN, B_CHAIN, C_CHAIN,
-                                                      ESTIMATE_NAMES, FlatnessObserver,
-                                                      flat_from_state)
+from mems_control.numerics.estimators.flatness_observer import (
+    A_CHAIN, B_CHAIN, C_CHAIN, ESTIMATE_NAMES, FlatnessObserver, flat_from_state)
 from mems_control.numerics.reference_filter import ReferenceFilter
 from mems_control.numerics.weights import weight_matrix
 
@@ -121,10 +121,10 @@ def solve_p1(K, Q1):
 def _solve_p2(K_o, Q2, r, rho):
     """P2 of (6.59) with A_o = A − K_oCᵀ, B = L = the chain input vector.
 
-    The one call site of the Riccati solver: `mems_control.numerics.riccati.care.solve_hinf_care` when the
-    module is available (its AᵀP + PA + Q − P((2/r)BBᵀ − (1/ρ²)LLᵀ)P = 0 with L = B is exactly
-    (6.59)), otherwise scipy's CARE with R = 1/(2/r − 1/ρ²) (needs 2/r > 1/ρ²). The residual is
-    verified either way. Returns (P2, residual, solver name); raises ValueError if no
+    The one call site of the Riccati solver: `mems_control.numerics.riccati.care.solve_hinf_care`
+    when the module is available (its AᵀP + PA + Q − P((2/r)BBᵀ − (1/ρ²)LLᵀ)P = 0 with L = B is
+    exactly (6.59)), otherwise scipy's CARE with R = 1/(2/r − 1/ρ²) (needs 2/r > 1/ρ²). The
+    residual is verified either way. Returns (P2, residual, solver name); raises ValueError if no
     symmetric positive-definite solution satisfies (6.59).
     """
     Ao = A_CHAIN - np.outer(K_o, C_CHAIN)
