@@ -30,8 +30,10 @@ class LatencyStats:
         self.bins[min(ns // 1000, self.max_us)] += 1
 
     def percentile_us(self, q):
-        """The q-th percentile (0..100) in µs: upper edge of the bin holding it (nan if
-        empty; the max itself when it falls in the overflow bin)."""
+        """Return the q-th percentile (0..100) in µs: the upper edge of the bin holding it.
+
+        nan if empty; the max itself when it falls in the overflow bin.
+        """
         if not self.count:
             return math.nan
         rank = max(1, int(math.ceil(q / 100.0 * self.count)))

@@ -35,8 +35,11 @@ def run_metrics(names, t, x, x_hat, x_d, u, infeasible_ticks=0, rejected_inputs=
 
 
 def json_values(d):
-    """A diagnostics mapping for metrics.json: numpy scalars as Python numbers, anything that
-    is not a number, string, bool or None as its str."""
+    """Convert a diagnostics mapping for metrics.json.
+
+    numpy scalars become Python numbers, anything that is not a number, string, bool or None
+    its str.
+    """
     out = {}
     for k, v in d.items():
         if hasattr(v, 'item'):

@@ -105,8 +105,11 @@ class FlatSetpoint:
         return self.model.flat_to_state(y), self.model.flat_to_input(y, t)
 
     def prepare(self, t):
-        """Compute `at(t)` now and keep it for the call at that t (the controller node, for
-        the next tick, after the command went out: off the estimate→command path)."""
+        """Compute `at(t)` now and keep it for the call at that t.
+
+        The controller node does so for the next tick, after the command went out: off the
+        estimate→command path.
+        """
         self._ahead = None
         self._ahead = (t, self.at(t))
 

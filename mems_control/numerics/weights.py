@@ -8,8 +8,9 @@ import numpy as np
 
 
 def weight_matrix(name, value, n, allow_psd=False):
-    """`value` as a symmetric positive definite (`allow_psd`: semi-definite) n×n array, or
-    ValueError with the reason.
+    """Return `value` as a symmetric positive definite n×n array, or raise ValueError.
+
+    `allow_psd`: positive semi-definite suffices. The ValueError gives the reason.
 
     Accepts a scalar s (→ s·I), n diagonal entries, n² row-major entries or an n×n array.
     Symmetric to 1e-12 of its largest entry is required (an asymmetric weight is refused,

@@ -47,9 +47,11 @@ ESTIMATORS = {
 
 
 def make_estimator(method, model, measured, Ts, **params):
-    """Estimator `method` ('hinf_kf' | 'ekf' | 'flatness_observer') for `model`, measuring
-    the state names `measured`, sampled every `Ts`; `params` go to its constructor
-    (for the filters: Q, R, W, theta, P0, x0, substeps, transition). ValueError if unknown."""
+    """Build estimator `method` ('hinf_kf' | 'ekf' | 'flatness_observer') for `model`.
+
+    It measures the state names `measured`, sampled every `Ts`; `params` go to its constructor
+    (for the filters: Q, R, W, theta, P0, x0, substeps, transition). ValueError if unknown.
+    """
     try:
         factory = ESTIMATORS[method]
     except (KeyError, TypeError):
