@@ -9,8 +9,9 @@ import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from mems_control.loop.rejection import InputRejected
 from mems_control.ros import fast_io
-from mems_control.ros.ros_io import InputRejected, ThrottledLog, loop_qos
+from mems_control.ros.ros_io import ThrottledLog, loop_qos
 
 
 class RunCollector(Node):

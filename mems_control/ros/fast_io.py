@@ -1,4 +1,4 @@
-"""JointState on the loop topics without rclpy's Python message objects (DESIGN.md §5).
+"""JointState on the loop topics without rclpy's Python message objects.
 
 rclpy converts every received sensor_msgs/JointState into Python objects (Header, Time, a
 list of str, three array.array) and every published one back: ~40 µs to take one message and
@@ -32,8 +32,9 @@ import struct
 
 import numpy as np
 
-from mems_control.ros.ros_io import (InputRejected, NS_PER_S, checked_stamp_ns, joint_state,
-                                 ns_to_stamp, values_by_name)
+from mems_control.loop.rejection import InputRejected
+from mems_control.ros.ros_io import (NS_PER_S, checked_stamp_ns, joint_state, ns_to_stamp,
+                                     values_by_name)
 
 _CDR_LE = b'\x00\x01\x00\x00'
 _U32 = struct.Struct('<I')
@@ -304,14 +305,13 @@ def clock_writer():
 
 
 def publish_function(pub):
-    """The call a loop node publishes with on `pub`: when the loop publishes CDR bytes
-    (`enabled()`) rclpy's own `publish_raw` on the publisher's handle, which is what
-    `Publisher.publish` calls for bytes after its type checks and handle context (~2 µs of
-    ~4–5 a publication, six a lockstep step); else `pub.publish`, also when `publish` was
-    replaced on this publisher (a test counting or capturing what is published)."""
-    raw = None
-    if enabled() and 'publish' not in vars(pub):
-        raw = getattr(pub.handle, 'publish_raw', None)
+    """The call a loop node publishes with on `pub` (`LoopNode.bind_publish`): when the loop
+    publishes CDR bytes (`enabled()`) rclpy's own `publish_raw` on the publisher's handle,
+    which is what `Publisher.publish` calls for bytes after its type checks and handle
+    context (~2 µs of ~4–5 a publication, six a lockstep step); else `pub.publish`. The
+    seam for a test that counts or captures what a node publishes: wrap this function while
+    the node is built."""
+    raw = getattr(pub.handle, 'publish_raw', None) if enabled() else None
     return pub.publish if raw is None else raw
 
 

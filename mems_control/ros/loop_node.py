@@ -1,42 +1,39 @@
-"""What every node of the loop shares: model parameters, stamp gate, rejections, diagnostics,
-and (estimator, controller) the plant's /clock.
+"""What every node of the loop shares: model parameter, stamp gate, rejections, diagnostics,
+and (estimator, controller) the plant's /clock, followed by a `ClockFollower`.
 
-/clock is the time base of the loop: the plant publishes it once per sample, after the
-measurement. A node that follows it (`follow_clock`) keeps `clock_ns` and `period_ns` (the
-smallest of the last PERIOD_WINDOW positive increments between consecutive stamps: the last
-one, unless /clock messages were lost), refuses samples stamped more than
-`FUTURE_PERIODS` periods after it (`check_future`, reason `future`) and treats a clock that
-goes back as a restarted plant: `on_clock_reset` (stamp gate and state back to the start,
-counted as `clock_resets`). A /clock itself more than FUTURE_PERIODS periods ahead is held and
-refused (`future`) until the next tick shows whether the clock jumped (the tick follows it:
-taken, the period measured anew) or it was a stray stamp (the tick is behind it: dropped; a
-stray far-future tick adopted at once made the next real tick look like a restart). A restarted plant's first measurement reaches a node before the
-/clock that reveals the restart, so it is rejected as stale; one such sample is kept
-(`keep_stale`) and taken as the first sample after the reset if the clock jumps back to its
-stamp (`on_restart_sample`).
+A node that follows the clock (`follow_clock`) gets its hooks called for each accepted
+stamp: `on_clock_reset` when it went back (a restarted plant), then `on_restart_sample` with
+the kept stale sample stamped there, if any, then `on_clock`.
 """
-import collections
-
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
 from mems_control.config.schema import ConfigError
+from mems_control.loop.clock_follower import ClockFollower, ClockOutcome
+from mems_control.loop.rejection import InputRejected, check_newer
 from mems_control.ros import fast_io
 from mems_control.ros.parameters import ParameterSet
-from mems_control.ros.ros_io import (InputRejected, RejectionLog, diagnostic_status, loop_qos,
-                                     ns_to_stamp)
+from mems_control.ros.ros_io import RejectionLog, diagnostic_status, loop_qos, ns_to_stamp
 from mems_sim.models import MODELS
+
+OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 
 
 class LoopNode(Node):
-    """Base of the plant, estimator and controller nodes."""
+    """Base of the plant, estimator and controller nodes.
+
+    Built with `automatically_declare_parameters_from_overrides`: the parameter file's
+    names are declared at once, so that `override` reads them and `ParameterSet` refuses
+    unknown ones."""
 
     component = 'node'
 
     def __init__(self, node_name, default_model='vdp_duffing', **kwargs):
-        super().__init__(node_name, **kwargs)
+        super().__init__(node_name, automatically_declare_parameters_from_overrides=True,
+                         **kwargs)
         model_name = self.override('model', default_model)
         if model_name not in MODELS:
             raise ConfigError(f'unknown model {model_name!r}: expected one of {sorted(MODELS)}')
@@ -46,16 +43,9 @@ class LoopNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.last_stamp_ns = -1
         self.finished = False
-        self.clock_ns = None          # latest /clock stamp (follow_clock)
-        self.period_ns = None         # sample period seen on /clock
-        self.clock_resets = 0
-        self._increments = collections.deque(maxlen=PERIOD_WINDOW)
-        self._follows_clock = False
-        self._kept_stale = None       # (stamp_ns, sample) of the last stale sample
-        self._clock_jump = None       # a far-ahead /clock stamp, held until the next tick
-        self._fast_publishers = {}    # attribute -> publisher (bind_publish)
-        self._diagnostics_due = False  # a periodic /diagnostics waits for the next gap
-        self._ticking = False         # a tick was answered since the last period
+        self.clock_follower = None      # a ClockFollower once the node follows /clock
+        self._diagnostics_due = False   # a periodic /diagnostics waits for the next gap
+        self._ticking = False           # a tick was answered since the last period
 
     def announce_ready(self, detail):
         """The node's start-up line, once it is built; it also pays two first-use costs before
@@ -66,9 +56,8 @@ class LoopNode(Node):
         self.get_logger().info(f'{self.component} ready: {detail}')
 
     def override(self, name, default):
-        """A value given in the parameter file (before it is declared)."""
-        prm = (getattr(self, '_parameter_overrides', {}) or {}).get(name)
-        return default if prm is None else prm.value
+        """The value the parameter file gives `name` (before ParameterSet declares it)."""
+        return self.get_parameter_or(name, Parameter(name, value=default)).value
 
     def declare_params(self, specs, apply):
         self.params = ParameterSet(self, specs, apply)
@@ -78,26 +67,16 @@ class LoopNode(Node):
 
     def bind_publish(self, attr, pub):
         """`self.<attr>(data)` publishes on `pub` the fast way (`fast_io.publish_function`)."""
-        self._fast_publishers[attr] = pub
         setattr(self, attr, fast_io.publish_function(pub))
-
-    def rebind_publishers(self):
-        """Bind again, after a publisher's `publish` was replaced (tests)."""
-        for attr, pub in self._fast_publishers.items():
-            setattr(self, attr, fast_io.publish_function(pub))
 
     def check_stamp(self, stamp_ns, newest_ns=None):
         """Refuse a stamp not newer than the last accepted one (stale, duplicate, reordered)."""
-        last = self.last_stamp_ns if newest_ns is None else newest_ns
-        if stamp_ns == last:
-            raise InputRejected('duplicate', f'stamp {stamp_ns} already processed')
-        if stamp_ns < last:
-            raise InputRejected('stale', f'stamp {stamp_ns} older than {last}')
+        check_newer(stamp_ns, self.last_stamp_ns if newest_ns is None else newest_ns)
 
     def gated_sample(self, topic, read, msg, newest_ns):
         """(stamp_ns, values) of a loop sample (`read(msg)`) newer than `newest_ns` and not
         `future`; else None, the refusal counted under `topic` (a stale one kept: a
-        restarted plant's first sample, `keep_stale`)."""
+        restarted plant's first sample)."""
         try:
             t_ns, values = read(msg)
         except InputRejected as exc:
@@ -108,8 +87,8 @@ class LoopNode(Node):
             self.check_future(t_ns)
         except InputRejected as exc:
             self.rejections.reject(topic, exc)
-            if exc.reason == 'stale':
-                self.keep_stale(t_ns, values)
+            if exc.reason == 'stale' and self.clock_follower is not None:
+                self.clock_follower.keep_stale(t_ns, values)
             return None
         return t_ns, values
 
@@ -118,42 +97,38 @@ class LoopNode(Node):
         """Subscribe the plant's /clock with the loop QoS: reliable by default, since a lost
         tick would cost the estimator's prediction of a dropped sample (lockstep waits for
         it) and the watchdog a tick; best effort when the loop is."""
-        self._follows_clock = True
+        self.clock_follower = ClockFollower()
         self.create_subscription(Clock, '/clock', self._on_clock, self.qos, raw=fast_io.raw())
+
+    @property
+    def clock_ns(self):
+        """The latest /clock stamp (None: none yet, or not following it)."""
+        return None if self.clock_follower is None else self.clock_follower.clock_ns
+
+    @property
+    def period_ns(self):
+        """The sample period seen on /clock (None: not known yet)."""
+        return None if self.clock_follower is None else self.clock_follower.period_ns
+
+    @property
+    def clock_resets(self):
+        """How often /clock went back (a restarted plant)."""
+        return 0 if self.clock_follower is None else self.clock_follower.resets
 
     def _on_clock(self, msg):
         try:
             t_ns = fast_io.read_clock(msg)
-            if t_ns == self.clock_ns:
-                raise InputRejected('duplicate', f'clock stamp {t_ns} again')
-            jump, self._clock_jump = self._clock_jump, None
-            confirmed = jump is not None and t_ns > jump
-            if (not confirmed and self.period_ns and self.clock_ns is not None
-                    and t_ns > self.clock_ns + FUTURE_PERIODS * self.period_ns):
-                self._clock_jump = t_ns
-                raise InputRejected('future', f'clock stamp {t_ns} more than {FUTURE_PERIODS} '
-                                    f'periods after {self.clock_ns}: taken once the next '
-                                    'tick follows it')
+            tick = self.clock_follower.tick(t_ns)
         except InputRejected as exc:
             self.rejections.reject('/clock', exc)
             return
-        last, kept = self.clock_ns, self._kept_stale
-        self.clock_ns, self._kept_stale = t_ns, None
-        if confirmed:                    # the clock did jump ahead: its period starts anew
-            self._increments.clear()
-            self._increments.append(t_ns - jump)
-            self.period_ns = t_ns - jump
-        elif last is not None and t_ns < last:
-            self.clock_resets += 1
-            self.get_logger().info(f'/clock went back from {last * 1e-9:.6f} to '
+        if tick.outcome is ClockOutcome.RESET:
+            self.get_logger().info(f'/clock went back from {tick.previous_ns * 1e-9:.6f} to '
                                    f'{t_ns * 1e-9:.6f}: plant restarted, {self.component} '
                                    f'reset ({self.clock_resets} resets)')
             self.on_clock_reset(t_ns)
-            if kept is not None and kept[0] == t_ns:
-                self.on_restart_sample(*kept)
-        elif last is not None:
-            self._increments.append(t_ns - last)
-            self.period_ns = min(self._increments)
+            if tick.restart_sample is not None:
+                self.on_restart_sample(*tick.restart_sample)
         self.on_clock(t_ns)
 
     def on_clock(self, t_ns):
@@ -166,26 +141,25 @@ class LoopNode(Node):
     def on_restart_sample(self, t_ns, sample):
         """The kept stale sample stamped t_ns, after the reset at t_ns (override)."""
 
-    def keep_stale(self, t_ns, sample):
-        """Keep one sample rejected as stale, in case it is a restarted plant's first."""
-        if self._follows_clock:
-            self._kept_stale = (t_ns, sample)
-
     def check_future(self, stamp_ns):
         """Refuse a stamp more than FUTURE_PERIODS periods after the latest /clock."""
-        if self.period_ns and stamp_ns > self.clock_ns + FUTURE_PERIODS * self.period_ns:
-            raise InputRejected('future', f'stamp {stamp_ns} more than {FUTURE_PERIODS} '
-                                f'periods after /clock {self.clock_ns}')
+        if self.clock_follower is not None:
+            self.clock_follower.check_future(stamp_ns)
 
     def clock_age_periods(self, stamp_ns):
         """(latest /clock − stamp) in periods; NaN without a clock period or a stamp."""
-        if stamp_ns is None or not self.period_ns:
+        if self.clock_follower is None:
             return float('nan')
-        return (self.clock_ns - stamp_ns) / self.period_ns
+        return self.clock_follower.age_periods(stamp_ns)
 
+    # -- /diagnostics -----------------------------------------------------------------------
     def diagnostic_values(self):
         """(level, message, values) of this node's /diagnostics status."""
         raise NotImplementedError
+
+    def diagnostics_stamp_ns(self):
+        """The stamp of the node's /diagnostics: its last sample's."""
+        return max(self.last_stamp_ns, 0)
 
     def start_diagnostics(self, period):
         """Periodic /diagnostics every `period` s. While the loop runs, each is sent in the
@@ -214,19 +188,10 @@ class LoopNode(Node):
         values['rejected_inputs'] = self.rejections.total
         values.update({f'rejected.{k}': c for k, c in self.rejections.counts.items()})
         values['parameter_refusals'] = self.params.refused
-        if self._follows_clock:
+        if self.clock_follower is not None:
             values['clock_resets'] = self.clock_resets
         arr = DiagnosticArray()
-        arr.header.stamp = ns_to_stamp(max(self.last_stamp_ns, 0))
+        arr.header.stamp = ns_to_stamp(self.diagnostics_stamp_ns())
         arr.status = [diagnostic_status(f'{self.get_fully_qualified_name()}: {self.component}',
                                         self.model_name, values, level, message)]
         self.pub_diag.publish(arr)
-
-
-OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
-# A sample may legitimately lead the latest /clock that reached a node: with best-effort
-# depth-1 QoS a late event takes the newest sample, with its /clock ticks still queued
-# (seen as false rejections at 250 Hz under load with 2 periods). A bogus stamp up to this
-# far ahead costs at most this many samples rejected as stale afterwards.
-FUTURE_PERIODS = 10
-PERIOD_WINDOW = 8

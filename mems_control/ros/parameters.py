@@ -7,6 +7,12 @@ later change before it takes effect: the node's `apply(values)` builds its new o
 candidate values and raises ValueError to refuse; only when it returns are the values
 committed, so a batch is applied whole or not at all and a refused change leaves the old values
 and the loop running.
+
+The node is built with ``automatically_declare_parameters_from_overrides=True``: rclpy then
+declares every name of the parameter file (and of ``parameter_overrides``) at once, which is
+how the set sees them; each spec is declared again with its descriptor, the file's value
+taking precedence over the default as for any declaration, and the other nodes' names that a
+``/**`` section gives every node are undeclared.
 """
 import math
 from typing import Callable, Sequence
@@ -16,6 +22,10 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.exceptions import ParameterException
 
 from mems_control.config.schema import ConfigError, Param, refuse_unknown
+
+
+# declared by rclpy itself on every node
+RCLPY_PARAMETERS = ('use_sim_time', 'start_type_description_service')
 
 
 def descriptor(param):
@@ -47,14 +57,17 @@ class ParameterSet:
         self.specs = {p.name: p for p in specs}
         self.apply = apply
         self._attempts = self._accepted = 0
-        overrides = getattr(node, '_parameter_overrides', {}) or {}
-        refuse_unknown(self.specs, overrides, node.get_name())
+        given = {name: prm for name, prm in node.get_parameters_by_prefix('').items()
+                 if name not in RCLPY_PARAMETERS}
+        refuse_unknown(self.specs, given, node.get_name())
+        for name in given.keys() - self.specs.keys():     # another node's, from a /** section
+            node.undeclare_parameter(name)
         values = {}
         try:
             for p in specs:
-                given = overrides.get(p.name)
-                if given is not None:     # our own check first: the clearer message
-                    p.coerce(given.value)
+                if p.name in given:       # our own check first: the clearer message
+                    p.coerce(given[p.name].value)
+                    node.undeclare_parameter(p.name)
                 values[p.name] = p.coerce(
                     node.declare_parameter(p.name, p.default, descriptor(p)).value)
             apply(values)

@@ -28,9 +28,9 @@ from sensor_msgs.msg import JointState
 
 from mems_control.config.plant import plant_model, plant_params, simulator_from_values
 from mems_control.loop.latency import LatencyStats
+from mems_control.loop.rejection import InputRejected
 from mems_control.ros import fast_io
 from mems_control.ros.loop_node import ERROR, LoopNode, OK, WARN
-from mems_control.ros.ros_io import InputRejected
 from mems_control.ros.runtime import main_for
 
 COMMAND_NAMES = ('voltage',)

@@ -1,4 +1,4 @@
-"""JointState ↔ numpy, stamps, validation of incoming messages, diagnostics (DESIGN.md §5)."""
+"""JointState ↔ numpy, stamps, validation of incoming messages, diagnostics."""
 import collections
 import math
 import time
@@ -9,15 +9,9 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 from sensor_msgs.msg import JointState
 
+from mems_control.loop.rejection import InputRejected
+
 NS_PER_S = 1_000_000_000
-
-
-class InputRejected(ValueError):
-    """An incoming message that cannot be used; `reason` is a short counter key."""
-
-    def __init__(self, reason, detail):
-        super().__init__(f'{reason}: {detail}')
-        self.reason = reason
 
 
 def stamp_to_ns(stamp):

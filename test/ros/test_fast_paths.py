@@ -10,7 +10,8 @@ import pytest
 import mems_sim.integrate as integ
 from mems_control.ros import fast_io
 from mems_control.loop.latency import LatencyStats
-from mems_control.ros.ros_io import InputRejected, joint_state, ns_to_stamp, read_joint_state
+from mems_control.loop.rejection import InputRejected
+from mems_control.ros.ros_io import joint_state, ns_to_stamp, read_joint_state
 from mems_control.numerics.setpoints import FlatSetpoint, Reference
 from mems_sim.integrate import integrate_period, rk4_integrate
 from mems_sim.models import make_model
@@ -246,9 +247,9 @@ def test_clock_writer_falls_back_to_message_objects_when_disabled(monkeypatch):
     assert fast_io.clock_writer()(1_500_000_000) == fast_io.encode_clock(1_500_000_000)
 
 
-def test_publish_function_sends_the_same_bytes_and_honours_a_replaced_publish(monkeypatch):
+def test_publish_function_sends_the_same_bytes(monkeypatch):
     """The handle's publish_raw when enabled (what Publisher.publish calls for bytes), the
-    message-object path when disabled, and a `publish` replaced on the publisher wins."""
+    message-object path when disabled; a node binds it once (`LoopNode.bind_publish`)."""
     import time
 
     import rclpy
@@ -278,10 +279,8 @@ def test_publish_function_sends_the_same_bytes_and_honours_a_replaced_publish(mo
         monkeypatch.setattr(fast_io, '_ENABLED', False)
         assert fast_io.publish_function(pub) == pub.publish
         monkeypatch.setattr(fast_io, '_ENABLED', True)
-        seen = []
-        pub.publish = seen.append
-        fast_io.publish_function(pub)(data[0])
-        assert seen == [data[0]]
+        pub.publish = got.append            # no hook: what was bound goes on publishing raw
+        assert fast_io.publish_function(pub) == pub.handle.publish_raw
         node.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)

@@ -26,6 +26,7 @@ import math
 import struct
 import sys
 import time
+from unittest import mock
 
 import pytest  # noqa: E402
 import rclpy  # noqa: E402
@@ -40,9 +41,10 @@ from rclpy.serialization import deserialize_message, serialize_message  # noqa: 
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from mems_control.ros.loop_node import FUTURE_PERIODS  # noqa: E402
+from mems_control.loop.clock_follower import FUTURE_PERIODS  # noqa: E402
 from mems_control.ros.controller_node import ControllerNode  # noqa: E402
 from mems_control.ros.estimator_node import EstimatorNode  # noqa: E402
+from mems_control.ros import fast_io  # noqa: E402
 from mems_control.ros.plant_node import PlantNode  # noqa: E402
 
 # hostile inputs on purpose: huge finite commands, states and samples overflow the plant's and
@@ -205,7 +207,10 @@ class Harness:
         self.deliveries = []
         self.errors = []
         self.outputs = []          # (topic, message) of every publication of the node
-        node = self.node = FACTORIES[self.kind](self.ctx)
+        bind = fast_io.publish_function        # capture what the node publishes fast
+        with mock.patch.object(fast_io, 'publish_function',
+                               lambda pub: self._captured(pub, bind(pub))):
+            node = self.node = FACTORIES[self.kind](self.ctx)
         self.subs = {}
         for sub in node.subscriptions:
             if sub.topic_name in INPUTS[self.kind]:
@@ -213,9 +218,8 @@ class Harness:
                 sub.callback = self._counted(node, sub.topic_name, sub.callback)
         assert set(self.subs) == {t for t in INPUTS[self.kind]
                                   if t != '/clock' or t in self.subs}
-        for pub in node.publishers:
-            pub.publish = self._captured(pub)
-        node.rebind_publishers()
+        for pub in node.publishers:            # and through `publish` (/diagnostics)
+            pub.publish = self._captured(pub, pub.publish)
         self.ex.add_node(node)
         self.spin_until(lambda: all(p.get_subscription_count() >= 1 for t, p in self.pubs.items()
                                     if t in self.subs)
@@ -247,9 +251,7 @@ class Harness:
                 len(self.outputs), state, probe(self.node)))
         return counted
 
-    def _captured(self, pub):
-        publish = pub.publish
-
+    def _captured(self, pub, publish):
         def captured(msg):
             self.outputs.append((pub.topic_name, as_message(msg, pub.msg_type)))
             return publish(msg)

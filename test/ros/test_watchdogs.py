@@ -28,7 +28,7 @@ from mems_control.numerics.controllers.command_guard import SlewRateLimit, safe_
 from mems_control.numerics.controllers.hinf import HInfController  # noqa: E402
 from mems_control.numerics.weights import weight_matrix  # noqa: E402
 from mems_control.config import actuator_methods  # noqa: E402
-from mems_control.ros.loop_node import FUTURE_PERIODS  # noqa: E402
+from mems_control.loop.clock_follower import FUTURE_PERIODS  # noqa: E402
 from mems_control.config.models import model_from_values  # noqa: E402
 from mems_control.config.controller import reference_from_values
 from mems_control.ros.controller_node import ControllerNode  # noqa

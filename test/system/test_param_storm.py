@@ -215,7 +215,7 @@ def test_every_parameter_is_declared_with_a_descriptor(label, factory):
     node = None
     try:
         node = factory(ctx)
-        names = [n for n in node._parameters if n != 'use_sim_time']
+        names = [n for n in node.get_parameters_by_prefix('') if n != 'use_sim_time']
         assert len(names) >= 6, names
         for name in names:
             d = node.describe_parameter(name)

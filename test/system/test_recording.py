@@ -9,11 +9,13 @@ import shutil
 import signal
 import struct
 import time
+from unittest import mock
 
 import numpy as np
 import pytest
 import yaml
 
+from mems_control.ros import fast_io
 from mems_control.tools.bag_io import BagError, bag_metrics, read_run
 from mems_control.tools.cli.main import main
 from mems_control.tools.cli.replay import build_estimator, estimator_section, replay, score
@@ -29,13 +31,11 @@ CORE_KEYS = ('rms_tracking_error', 'rms_estimation_error', 'max_abs_voltage', 't
 PNG_SIZE = (int(FIGSIZE[0] * DPI), int(FIGSIZE[1] * DPI))
 
 
-def _count_publishes(pub, counts, topic):
-    publish = pub.publish
-
+def _counted(publish, counts, topic):
     def counted(msg):
         counts[topic] = counts.get(topic, 0) + 1
         return publish(msg)
-    pub.publish = counted
+    return counted
 
 
 @pytest.fixture(scope='module')
@@ -44,17 +44,13 @@ def recorded(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp('hinf')
     params = prepare_params('vdp_duffing', duration=DURATION, overrides=DENSE_DIAGNOSTICS)
     published = {}
-    with LoopSession(params, str(run_dir / 'params.yaml'),
-                     bag_path=str(run_dir / BAG_DIR)) as s:
-        p, e, c = s.plant, s.estimator, s.controller
-        for pub, topic in ((p.pub_meas, '/measurement'), (p.pub_true, '/true_state'),
-                           (p.pub_clock, '/clock'), (e.pub_est, '/state_estimate'),
-                           (c.pub_cmd, '/voltage_command'), (c.pub_sp, '/setpoint'),
-                           (p.pub_diag, '/diagnostics'), (e.pub_diag, '/diagnostics'),
-                           (c.pub_diag, '/diagnostics')):
-            _count_publishes(pub, published, topic)
-        for nd in (p, e, c):
-            nd.rebind_publishers()
+    bind = fast_io.publish_function     # the loop topics: counted as the nodes bind them
+    with mock.patch.object(fast_io, 'publish_function',
+                           lambda pub: _counted(bind(pub), published, pub.topic_name)), \
+            LoopSession(params, str(run_dir / 'params.yaml'),
+                        bag_path=str(run_dir / BAG_DIR)) as s:
+        for nd in (s.plant, s.estimator, s.controller):
+            nd.pub_diag.publish = _counted(nd.pub_diag.publish, published, '/diagnostics')
         s.start()
         s.spin_until(lambda: s.plant.finished, 120)
         s.drain()
