@@ -3,7 +3,7 @@
 bit, every callback run; and a stop flag ends it early with the loop still consistent."""
 import numpy as np
 
-from mems_control.tools.cli.run import LoopSession, prepare_params
+from mems_control.tools.session import LoopSession, prepare_params
 
 
 def _run(tmp_path, name, future_loop):

@@ -1,4 +1,4 @@
-"""Recording of runs (rosbag2 via rosbags), reports, offline replay and comparison (issue #5).
+"""Recording of runs (rosbag2 bags), reports, offline replay and comparison.
 
 One short lockstep run (2 time units) is recorded once for the module; a second one (LQR) for
 the comparison. The recorder also runs as a subprocess to be killed (SIGKILL, SIGTERM).
@@ -19,9 +19,8 @@ from mems_control.ros import fast_io
 from mems_control.tools.bag_io import BagError, bag_metrics, read_run
 from mems_control.tools.cli.main import main
 from mems_control.tools.cli.replay import build_estimator, estimator_section, replay, score
-from mems_control.tools.cli.report import write_report
-from mems_control.tools.cli.run import BAG_DIR, LoopSession, prepare_params, run_closed_loop
-from mems_control.tools.report import DPI, FIGSIZE, build_figures
+from mems_control.tools.report import DPI, FIGSIZE, build_figures, write_report
+from mems_control.tools.session import BAG_DIR, LoopSession, prepare_params, run_closed_loop
 
 DURATION = 2.0
 # the run lasts well under a second of wall time: sample the diagnostics often enough
