@@ -5,7 +5,7 @@ import os
 import subprocess
 import sys
 
-from mems_control.tools.cli.run import LoopSession, prepare_params
+from mems_control.tools.session import LoopSession, prepare_params
 
 SECTIONS = ('machine', 'riccati', 'riccati_1khz', 'controller_tick', 'kf_step', 'lockstep',
             'realtime', 'targets')

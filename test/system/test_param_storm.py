@@ -19,7 +19,7 @@ import tempfile
 import numpy as np
 import pytest
 
-from mems_control.tools.cli.run import LoopSession, prepare_params
+from mems_control.tools.session import LoopSession, prepare_params
 
 TRACKING_BOUND_X1 = 0.02       # test_hinf_loop.TRACKING_BOUND['x1']
 
