@@ -152,7 +152,7 @@ def probe(node):
             'pending': None if pending is None else ('meas' if pending[1] is not None
                                                      else 'pred'),
             'failures': getattr(node, 'failures', 0),
-            'superseded': getattr(node, 'superseded_estimates', 0),
+            'superseded': getattr(getattr(node, 'watchdog', None), 'superseded', 0),
             'resets': getattr(node, 'clock_resets', 0)}
 
 

@@ -240,7 +240,7 @@ def test_measured_subset_and_stamps(executor):
         assert tnames == ['x1', 'x2', 'x3', 'x4'] and len(tpos) == 4
         assert pos == [tpos[0], tpos[2]]
     assert abs(plant.sim.t - 0.2) <= 1e-12 and plant.sim.k == 20
-    assert plant.u == 0.2
+    assert plant.pacing.u == 0.2
 
 
 NOISY = dict(sigma_w=0.05, sigma_v=0.02, dropout=0.1, duration=1.0)
@@ -310,7 +310,7 @@ def test_lockstep_timeout_holds_last_command(loop):
     assert loop.spin_until(lambda: plant.finished, 20.0)
     assert plant.finish_reason == 'duration'
     assert plant.misses == 19, plant.misses          # samples 1..19 unanswered
-    assert plant.u == 0.7
+    assert plant.pacing.u == 0.7
     assert plant.params.values['lockstep_timeout'] == 0.03
     _, final = offline_twin(plant, {0: 0.7})
     assert np.array_equal(final, plant.sim.x)
@@ -346,7 +346,7 @@ def test_holding_reported_when_commands_stop(loop):
     assert held[0][2]['u'] == '0.4'
     after = statuses[statuses.index(held[-1]) + 1:]
     assert after and all(s[2]['holding'] == 'False' for s in after)
-    assert not plant.holding and plant.misses == 7
+    assert not plant.pacing.holding and plant.misses == 7
 
 
 # --------------------------------------------------------------------------------------------
@@ -365,7 +365,7 @@ def test_realtime_rate(loop):
     assert 60.0 <= rate <= 130.0, f'realtime rate {rate:.1f} Hz for 100 Hz'
     stamps = [m[0] for m in ctrl.meas]
     assert stamps == [stamps[0] + k * 10_000_000 for k in range(len(stamps))]
-    assert not plant.finished and plant.u == 0.1
+    assert not plant.finished and plant.pacing.u == 0.1
 
 
 # --------------------------------------------------------------------------------------------
@@ -383,7 +383,7 @@ def test_bad_commands_rejected_and_counted(loop):
 
     def policy(c, stamp, y):
         k = stamp // ms
-        seen_u[k] = plant.u                  # the command the plant holds at this sample
+        seen_u[k] = plant.pacing.u                # the command the plant holds at this sample
         if k != 5:
             return 0.1 + 0.01 * k
         c.send(stamp, [math.nan])
@@ -406,7 +406,7 @@ def test_bad_commands_rejected_and_counted(loop):
     assert plant.rejections.total == 9
     assert plant.misses == 1
     assert seen_u[6] == pytest.approx(0.14, abs=0), 'last good command (u_4) held'
-    assert plant.u == 0.1 + 0.01 * 19
+    assert plant.pacing.u == 0.1 + 0.01 * 19
     _, final = offline_twin(plant, ctrl.sent)
     assert 5 * ms not in ctrl.sent and np.array_equal(final, plant.sim.x)
     last = ctrl.diag[-1].status[0]

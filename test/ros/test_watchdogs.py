@@ -278,7 +278,7 @@ def test_controller_safe_state_and_recovery(h, mode):
     h.spin_until(lambda: len(d.commands) == 5)
     assert d.commands[-1][0] == 7 * TS
     assert d.commands[-1][1][0] == twin.compute(0.07, X_HAT * 0.7)
-    assert not ctrl.safe
+    assert not ctrl.watchdog.safe
     h.spin_until(lambda: d.status('controller')[-1][2]['safe_state'] == 'False')
     assert d.status('controller')[-1][0] != DiagnosticStatus.ERROR
 
@@ -293,12 +293,12 @@ def test_estimate_for_a_sample_answered_by_a_safe_command_ends_the_safe_state(h)
     run_until_safe(h, ctrl, 2)                   # safe command at sample 4
     d.estimate(4 * TS, X_HAT)
     h.settle()
-    assert not ctrl.safe and ctrl.superseded_estimates == 1
+    assert not ctrl.watchdog.safe and ctrl.watchdog.superseded == 1
     assert [s for s, _ in d.commands] == [0, TS, 4 * TS]
     d.clock(5 * TS)
     d.estimate(5 * TS, X_HAT)
     h.spin_until(lambda: len(d.commands) == 4)
-    assert d.commands[-1][0] == 5 * TS and not ctrl.safe and ctrl.safe_entries == 1
+    assert d.commands[-1][0] == 5 * TS and not ctrl.watchdog.safe and ctrl.watchdog.entries == 1
 
 
 def test_watchdog_off_never_goes_safe(h):
@@ -311,7 +311,7 @@ def test_watchdog_off_never_goes_safe(h):
     for k in range(1, 30):
         d.clock(k * TS)
     h.settle()
-    assert len(d.commands) == 1 and not ctrl.safe and ctrl.safe_entries == 0
+    assert len(d.commands) == 1 and not ctrl.watchdog.safe and ctrl.watchdog.entries == 0
 
 
 def test_slew_rate_parameter_limits_node_commands(h):
@@ -360,7 +360,7 @@ def test_adaptive_controller_hold_safe_command_within_bounds(h):
     assert 0.0 < u1 <= 3.0
     assert d.commands[2][0] == 3 * TS
     assert d.commands[2][1][0] == pytest.approx(u1 * math.exp(-0.02 / 0.5), abs=1e-12)
-    assert ctrl.safe
+    assert ctrl.watchdog.safe
 
 
 # --------------------------------------------------------------------------------------------

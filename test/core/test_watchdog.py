@@ -1,0 +1,153 @@
+"""The controller's watchdog (`loop.watchdog`) fed event sequences, without ROS.
+
+Stamps in ns, period TS (0.01). A pass-through controller shows the safe values themselves;
+the H∞ controller of the default parameters shows them through saturation and slew limit.
+"""
+import math
+
+import pytest
+
+from mems_control.config.controller import controller_from_values, controller_params
+from mems_control.loop.watchdog import ENTERED, LEFT, Watchdog
+
+TS = 10_000_000
+
+
+class PassThrough:
+    """external_command applies u as given (no limits); records the calls."""
+
+    def __init__(self):
+        self.calls = []
+
+    def external_command(self, t, u):
+        self.calls.append((t, u))
+        return u
+
+
+def answered(wd, k, u):
+    """Feed an estimate at sample k, answered by the law with u (as the node does)."""
+    answer, change = wd.estimate(k * TS)
+    if answer:
+        wd.commanded(k * TS, u)
+    return answer, change
+
+
+def test_entry_after_more_than_n_periods_not_at_n():
+    wd = Watchdog(PassThrough(), periods=3)
+    for k in (0, 1):
+        wd.clock(k * TS, TS if k else None)
+        assert answered(wd, k, 0.5) == (True, None)
+    for k in (2, 3, 4):                          # ages 1..3 periods: not stale
+        assert wd.clock(k * TS, TS) == (None, None) and not wd.safe
+    u, change = wd.clock(5 * TS, TS)             # age 4 > 3: safe, sample 5 answered
+    assert (u, change) == (0.0, ENTERED) and wd.safe and wd.entries == 1
+    assert wd.answered_ns == 5 * TS
+    assert wd.clock(6 * TS, TS) == (0.0, None)   # one safe command per tick, no new entry
+    assert wd.entries == 1
+
+
+def test_no_period_or_no_estimate_is_never_stale():
+    wd = Watchdog(PassThrough(), periods=1)
+    assert wd.clock(100 * TS, TS) == (None, None)         # no estimate accepted yet
+    answered(wd, 0, 1.0)
+    assert wd.clock(100 * TS, None) == (None, None)       # the clock period still unknown
+
+
+def test_next_estimate_ends_the_safe_state():
+    wd = Watchdog(PassThrough(), periods=2)
+    answered(wd, 0, 1.0)
+    wd.clock(3 * TS, TS)
+    assert wd.safe
+    assert answered(wd, 4, 2.0) == (True, LEFT)
+    assert not wd.safe and wd.u_law == 2.0 and wd.superseded == 0
+    assert wd.clock(5 * TS, TS) == (None, None)
+
+
+def test_estimate_for_a_sample_answered_by_a_safe_command_is_superseded():
+    """Supersede the estimate for a sample the safe command answered.
+
+    The safe command answered sample 4: the estimate for 4 ends the safe state with no
+    command; the one for 5 is answered by the law.
+    """
+    wd = Watchdog(PassThrough(), periods=2)
+    answered(wd, 0, 1.0)
+    answered(wd, 1, 1.0)
+    wd.clock(4 * TS, TS)
+    assert wd.safe and wd.answered_ns == 4 * TS
+    assert answered(wd, 4, 9.0) == (False, LEFT)
+    assert wd.superseded == 1 and wd.u_law == 1.0 and not wd.safe
+    assert answered(wd, 5, 2.0) == (True, None) and wd.superseded == 1
+    assert wd.entries == 1
+
+
+def test_hold_decays_the_last_law_command_as_the_closed_form():
+    """'hold': u·exp(−(t − t_last)/τ), u the last law command, t_last its estimate's stamp."""
+    ctrl = PassThrough()
+    wd = Watchdog(ctrl, periods=3, mode='hold', decay=0.02)
+    answered(wd, 0, 0.3)
+    answered(wd, 1, -1.7)
+    for k in range(2, 10):
+        u, _ = wd.clock(k * TS, TS)
+        if k <= 4:
+            assert u is None
+        else:
+            want = -1.7 * math.exp(-(k * 0.01 - 0.01) / 0.02)
+            assert u == pytest.approx(want, rel=1e-14, abs=0)
+    assert [t for t, _ in ctrl.calls] == pytest.approx([k * 0.01 for k in range(5, 10)])
+
+
+def test_zero_mode_through_the_controller_limits():
+    """Pass 'zero' through the H∞ controller's saturation and slew limit (slew_rate 100).
+
+    The safe commands step towards 0 by at most 100·Ts.
+    """
+    v = {p.name: p.default for p in controller_params('vdp_duffing')}
+    v['slew_rate'] = 100.0
+    ctrl = controller_from_values('vdp_duffing', v)
+    wd = Watchdog(ctrl, periods=1, mode='zero')
+    u0 = ctrl.compute(0.0, [0.3, -0.1, 0.2, 0.05])
+    wd.estimate(0)
+    wd.commanded(0, u0)
+    assert abs(u0) > 5.0
+    u, last = [], u0
+    for k in range(2, 2 + int(abs(u0)) + 3):
+        cmd, _ = wd.clock(k * TS, TS)
+        step = 100.0 * (0.01 if u else 0.02)
+        assert cmd == pytest.approx(last - max(-step, min(step, last)), abs=1e-12)
+        u.append(cmd)
+        last = cmd
+    assert u[-1] == 0.0 and ctrl.diagnostics()['slew_limited'] >= 5
+
+
+def test_watchdog_off_never_goes_safe():
+    wd = Watchdog(PassThrough(), periods=0)
+    answered(wd, 0, 1.0)
+    assert all(wd.clock(k * TS, TS) == (None, None) for k in range(1, 100))
+    assert not wd.safe and wd.entries == 0
+
+
+def test_relaxed_or_disabled_at_runtime_leaves_the_safe_state():
+    wd = Watchdog(PassThrough(), periods=1)
+    answered(wd, 0, 1.0)
+    wd.clock(2 * TS, TS)
+    assert wd.safe
+    wd.configure(10, 'zero', 1.0)                 # relaxed: age 3 ≤ 10
+    assert wd.clock(3 * TS, TS) == (None, LEFT) and not wd.safe
+    wd.configure(1, 'zero', 1.0)
+    assert wd.clock(4 * TS, TS) == (0.0, ENTERED)
+    wd.configure(0, 'zero', 1.0)                  # off
+    assert wd.clock(5 * TS, TS) == (None, LEFT) and wd.entries == 2
+
+
+def test_reset_forgets_estimates_and_answers_keeps_counters():
+    wd = Watchdog(PassThrough(), periods=1, mode='hold')
+    answered(wd, 0, 1.0)
+    answered(wd, 1, 2.0)
+    wd.clock(3 * TS, TS)
+    assert wd.safe
+    assert wd.reset() == LEFT
+    assert (wd.last_estimate_ns, wd.answered_ns, wd.u_law, wd.safe) == (None, -1, 0.0, False)
+    assert wd.entries == 1
+    assert wd.reset() is None
+    assert wd.clock(0, TS) == (None, None)        # no estimate since the reset
+    assert answered(wd, 0, 0.5) == (True, None)   # stamp 0 answered again after the reset
