@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
-"""Soak run: plant (realtime), estimator and controller as three processes for
-`--minutes` at `--rate` Hz, from a source checkout.
+"""Soak run from a source checkout.
+
+Plant (realtime), estimator and controller as three processes for `--minutes` at `--rate` Hz.
 
 Reports per node the RSS (/proc/PID/status VmRSS, sampled every `--sample-period` s) at the
 start, after the warm-up and at the end, its growth after the warm-up and its slope; the

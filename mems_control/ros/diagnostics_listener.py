@@ -10,8 +10,10 @@ from mems_control.ros.runtime import close_ros
 
 
 class DiagnosticsListener:
-    """The newest /diagnostics values of each node (keyed by component: plant, estimator,
-    controller), heard on ROS domain `domain` from this process."""
+    """The newest /diagnostics values of each node, heard on ROS domain `domain`.
+
+    Keyed by component: plant, estimator, controller.
+    """
 
     def __init__(self, domain):
         self.ctx = rclpy.context.Context()
@@ -39,7 +41,7 @@ class DiagnosticsListener:
 
 
 def diagnostic_value(text):
-    """A /diagnostics value string as the number or bool it was published from."""
+    """Return a /diagnostics value string as the number or bool it was published from."""
     if text in ('True', 'False'):
         return text == 'True'
     for kind in (int, float):

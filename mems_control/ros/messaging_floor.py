@@ -13,14 +13,17 @@ from mems_control.ros.runtime import close_ros, make_executor
 
 
 def bench_messaging_floor(steps=20000, collector=True, reliable=True, depth=10):
-    """The loop's messaging alone, in plain rclpy: the topics, publications and deliveries of a
-    lockstep step (plant: measurement, true_state, /clock; estimator: measurement, /clock,
-    voltage_command in, state_estimate out; controller: state_estimate, /clock in,
-    voltage_command, setpoint out; with `collector`: true_state, state_estimate, setpoint,
-    voltage_command into a fourth node) with callbacks that only publish the next message
-    (prebuilt CDR bytes), on one EventsExecutor as `mems run` dispatches. No node of ours
-    can step faster through these topics; with the compute of the offline loop added, this
-    bounds the lockstep rate through the topics from above."""
+    """Measure the steps per second of the loop's messaging alone, in plain rclpy.
+
+    The topics, publications and deliveries of a lockstep step (plant: measurement,
+    true_state, /clock; estimator: measurement, /clock, voltage_command in, state_estimate
+    out; controller: state_estimate, /clock in, voltage_command, setpoint out; with
+    `collector`: true_state, state_estimate, setpoint, voltage_command into a fourth node)
+    with callbacks that only publish the next message (prebuilt CDR bytes), on one
+    EventsExecutor as `mems run` dispatches. No node of ours can step faster through these
+    topics; with the compute of the offline loop added, this bounds the lockstep rate
+    through the topics from above.
+    """
     qos = loop_qos(reliable, depth)
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx)

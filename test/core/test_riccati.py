@@ -1,5 +1,4 @@
-"""Tests for mems_control.numerics.riccati: the game CARE (6.111), the (6.80) test, rho_min,
-the per-tick solver.
+"""Tests for mems_control.numerics.riccati: CARE (6.111), (6.80), rho_min, per-tick solver.
 
 Tolerances: residual <= 1e-9 (relative, as riccati_residual); agreement with
 scipy <= 1e-8 relative (Frobenius); per-tick vs robust <= 1e-9 relative.
@@ -181,8 +180,11 @@ def test_indefinite_scalar_detected():
 
 
 def test_indefinite_4x4_found_below_rho_min():
-    """Seeded 4x4 system (hamiltonian bound ~3.0 < rho_min ~11.7): for rho between the two
-    scipy returns a stabilizing, small-residual but indefinite P; we must flag it."""
+    """Seeded 4x4 system, hamiltonian bound ~3.0 < rho_min ~11.7.
+
+    For rho between the two scipy returns a stabilizing, small-residual but indefinite P; we
+    must flag it.
+    """
     rng = np.random.default_rng(4)
     A, B, Q, r = random_case(rng)
     rm = rho_min(A, B, Q, r).rho_min
@@ -204,7 +206,7 @@ def test_indefinite_4x4_found_below_rho_min():
 
 
 def test_imaginary_axis_no_raise():
-    """rho = 0.5, a = b = q = r = 1: Hamiltonian eigenvalues on the imaginary axis.
+    """Hamiltonian eigenvalues on the imaginary axis for rho = 0.5, a = b = q = r = 1.
 
     (6.80) fails.
     """
@@ -282,9 +284,12 @@ def test_rho_min_infeasible():
 
 
 def test_fast_rho_min_equals_the_scipy_bisection():
-    """fast=True (bisection on the per-tick solver, final bracket checked with scipy) gives
-    the plain bisection's bound to its tolerance on random 4x4 cases and on the MEMS model's
-    Jacobians, with a bracket that scipy confirms (lo infeasible, hi feasible)."""
+    """fast=True gives the plain bisection's bound, with a bracket that scipy confirms.
+
+    fast=True bisects on the per-tick solver and checks the final bracket with scipy; the
+    bound agrees to its tolerance on random 4x4 cases and on the MEMS model's Jacobians, lo
+    infeasible and hi feasible.
+    """
     from mems_sim.models import make_model
     rng = np.random.default_rng(11)
     cases = [random_case(rng) for _ in range(6)]
@@ -306,8 +311,10 @@ def test_fast_rho_min_equals_the_scipy_bisection():
 @pytest.mark.parametrize('wrong_factor', [0.5, 2.0, math.inf])
 def test_fast_rho_min_falls_back_when_scipy_refutes_the_fast_bracket(monkeypatch,
                                                                      wrong_factor):
-    """A per-tick solver that misplaces the bound (too low, too high, never feasible): the
-    final scipy check refutes its bracket and the result is the plain bisection's."""
+    """A per-tick solver that misplaces the bound: the plain bisection's result.
+
+    Too low, too high, never feasible: the final scipy check refutes its bracket.
+    """
     import types
 
     import mems_control.numerics.riccati.rho_min as rho_min_module
@@ -491,8 +498,10 @@ def test_vdp_duffing_cos_input_to_zero_reports_infeasible():
 
 
 def test_pertick_slow_drift_stays_on_the_fast_path():
-    """A slowly drifting VdP sequence is solved on the fast path every tick and agrees with
-    scipy (speed is the benchmark's business: scripts/bench_riccati.py, mems bench)."""
+    """A slowly drifting VdP sequence: the fast path every tick, in agreement with scipy.
+
+    Speed is the benchmark's business (scripts/bench_riccati.py, mems bench).
+    """
     rng = np.random.default_rng(9)
     B, Q, r, rho = np.array([[0.0], [0.0], [0.0], [1.0]]), np.eye(4), 0.01, 6.0
     x0 = np.array([1.0, 0.5, 0.3, -0.2])

@@ -1,4 +1,6 @@
-"""Verified solve of the H∞ game Riccati equation (6.111), corrected::
+"""Verified solve of the H∞ game Riccati equation (6.111).
+
+The equation, corrected::
 
     A^T P + P A + Q - P G P = 0,   G = (2/r) B B^T - (1/rho^2) L L^T,
 
@@ -67,7 +69,7 @@ class CareSolution:
 
     @property
     def max_real_control(self) -> float:
-        """max Re eig(A - (1/r) B B^T P) (nan if unavailable)."""
+        """Largest real part of eig(A - (1/r) B B^T P) (nan if unavailable)."""
         ev = self.eig_control
         return math.nan if ev is None else float(np.max(ev.real))
 
@@ -165,7 +167,8 @@ def _verify(A, B, Q, G, r, P, tol, method, iterations=0, extra_msg="") -> CareSo
 def _schur_P(A, G, Q, ham_rtol=1e-10):
     """Stabilizing solution from the ordered real Schur form of H: P = U21 U11^-1.
 
-    Returns (P or None, message)."""
+    Returns (P or None, message).
+    """
     n = A.shape[0]
     H = hamiltonian(A, G, Q)
     hnorm = max(1.0, float(np.linalg.norm(H)))

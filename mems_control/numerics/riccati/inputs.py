@@ -10,7 +10,7 @@ Q_RTOL = 1e-10
 
 
 def check_square(A) -> np.ndarray:
-    """`A` as a square n x n float matrix, n >= 1."""
+    """Return `A` as a square n x n float matrix, n >= 1."""
     A = np.asarray(A, dtype=float)
     if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] < 1:
         raise ValueError(f"A must be a square n x n matrix, got shape {A.shape}")
@@ -18,7 +18,7 @@ def check_square(A) -> np.ndarray:
 
 
 def as_columns(M, n: int, name: str, cols: str) -> np.ndarray:
-    """`M` as an n x `cols` float matrix (a length-n vector is one column)."""
+    """Return `M` as an n x `cols` float matrix (a length-n vector is one column)."""
     M = np.asarray(M, dtype=float)
     if M.ndim == 1:
         M = M.reshape(-1, 1)
@@ -29,7 +29,7 @@ def as_columns(M, n: int, name: str, cols: str) -> np.ndarray:
 
 
 def check_r_rho(r, rho) -> Tuple[float, float]:
-    """(r, ρ) as floats: r finite and > 0, ρ > 0 (ρ = inf allowed: plain LQR)."""
+    """Return (r, ρ) as floats: r finite and > 0, ρ > 0 (ρ = inf allowed: plain LQR)."""
     try:
         r = float(r)
         rho = float(rho)
@@ -43,7 +43,7 @@ def check_r_rho(r, rho) -> Tuple[float, float]:
 
 
 def check_Q(Q, n: int) -> np.ndarray:
-    """`Q` as a symmetric positive semidefinite n x n float matrix."""
+    """Return `Q` as a symmetric positive semidefinite n x n float matrix."""
     Q = np.asarray(Q, dtype=float)
     if Q.shape != (n, n):
         raise ValueError(f"Q must be {n}x{n}, got shape {Q.shape}")
@@ -60,7 +60,7 @@ def check_Q(Q, n: int) -> np.ndarray:
 
 
 def validate(A, B, Q, r, rho, L):
-    """(A, B, Q, r, ρ, L) checked and converted: finite, shapes agreeing, r > 0, ρ > 0, Q ≥ 0."""
+    """Check and convert (A, B, Q, r, ρ, L): finite, shapes agreeing, r > 0, ρ > 0, Q ≥ 0."""
     A = check_square(A)
     n = A.shape[0]
     if not np.all(np.isfinite(A)):

@@ -60,8 +60,10 @@ def assemble_hamiltonian(A, B, Q, r, cinv, H3):
 
 @kernel()
 def _evaluate(A, mG, Q, P, Ac, Res, qn, exact):
-    """Ac = A − GP and Res(P) in place; returns (‖Res‖_F, den) with den = 2‖PA‖_F + ‖Q‖_F +
-    ‖PGP‖_F when `exact` (else 0)."""
+    """Ac = A − GP and Res(P) in place; returns (‖Res‖_F, den).
+
+    den = 2‖PA‖_F + ‖Q‖_F + ‖PGP‖_F when `exact` (else 0).
+    """
     n = P.shape[0]
     GP = np.zeros((n, n))            # −G P
     for i in range(n):

@@ -17,7 +17,7 @@ _NON_FINITE = "non-finite (or overflowing) input A, B, Q or L"
 
 
 def _lhp(wr, wi):
-    """dgees' selection: the eigenvalues in the open left half-plane."""
+    """Select the eigenvalues in the open left half-plane (for dgees)."""
     return wr < 0.0
 
 
@@ -272,7 +272,7 @@ class PerTickRiccatiSolver:
         return self._verified(A, B, P, K, psd, stable, res, min_eig, max_re, method, iters)
 
     def _verified(self, A, B, P, K, psd, stable, res, min_eig, max_re, method, iters):
-        """The CareSolution of a verified candidate (ok iff PSD, stable, residual <= tol)."""
+        """Return the CareSolution of a verified candidate (ok iff PSD, stable, res <= tol)."""
         ok = bool(psd and stable and res <= self.tol)
         msg = ""
         if not ok:
@@ -325,7 +325,7 @@ class PerTickRiccatiSolver:
 
     # ---------------------------------------------------------------- solve
     def solve(self, A, B, Q, r, rho, L=None) -> CareSolution:
-        """Verified solve of (6.111) for this tick; see the class docstring."""
+        """Solve (6.111) for this tick, verified; see the class docstring."""
         self.calls += 1
         A = check_square(A)
         n = A.shape[0]

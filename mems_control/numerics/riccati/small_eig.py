@@ -17,8 +17,10 @@ _EPS = 2.220446049250313e-16
 
 @kernel('Tuple((float64[::1], float64[::1], boolean))(float64[:, ::1])')
 def eig_real(a_in):
-    """(wr, wi, ok): real and imaginary parts of the eigenvalues of a_in (order unspecified);
-    ok is False if the QR iteration did not converge (30 iterations per eigenvalue)."""
+    """Eigenvalues of a_in: (wr, wi, ok), real and imaginary parts (order unspecified).
+
+    ok is False if the QR iteration did not converge (30 iterations per eigenvalue).
+    """
     n = a_in.shape[0]
     a = a_in.copy()
     wr = np.zeros(n)

@@ -13,9 +13,11 @@ from mems_control.tools.bench.problems import build_core
 
 
 def bench_lockstep_core(duration, fast=True, compiled=True):
-    """ROS-free closed loop (`closed_loop.run_loop`) of vdp_duffing: steps per second;
+    """Measure the steps per second of the ROS-free closed loop of vdp_duffing (`run_loop`).
+
     `fast` = the models' scalar RK4 (else the generic numpy RK4), `compiled` = the numba
-    kernels (`mems_sim.jit`, else their plain path)."""
+    kernels (`mems_sim.jit`, else their plain path).
+    """
     import mems_sim.integrate as integ
     from mems_control.loop.closed_loop import run_loop
     from mems_sim import jit
@@ -35,8 +37,10 @@ def bench_lockstep_core(duration, fast=True, compiled=True):
 
 
 class _TrivialWork:
-    """Replaces, on one LoopSession's objects, the plant step, the estimator step and the
-    controller computation by (almost) nothing: the cost of the loop's messaging alone."""
+    """Almost no work in one LoopSession: the cost of the loop's messaging alone.
+
+    Replaces the plant step, the estimator step and the controller computation.
+    """
 
     def __init__(self, session):
         sim, est, ctrl = session.plant.sim, session.estimator.est, session.controller.ctrl
@@ -61,7 +65,8 @@ def bench_lockstep_ros(duration, trivial=False, executor='events', loop='future'
     """Lockstep through the topics in one process (`mems run` without recording): steps/s.
 
     `loop`: 'future' dispatches as `mems run` does (`LoopSession.run_until_finished`),
-    'spin_once' in a Python `spin_once` loop (`LoopSession.spin_until`, the baseline)."""
+    'spin_once' in a Python `spin_once` loop (`LoopSession.spin_until`, the baseline).
+    """
     from mems_control.tools.session import LoopSession, prepare_params
     params = prepare_params('vdp_duffing', duration)
     fd, path = tempfile.mkstemp(suffix='.yaml')

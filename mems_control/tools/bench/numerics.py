@@ -34,8 +34,9 @@ def _scipy_care(A, Baug, Q, R):
 
 def benchmark_riccati(n_problems=2000, seed=1, dt=1e-3, r=0.01, rho=6.0, warmup=20,
                       include_robust=True, states=None, Bs=None, Q=None):
-    """Time PerTickRiccatiSolver.solve vs scipy solve_continuous_are (interleaved, order
-    alternating) on the same problems.
+    """Time PerTickRiccatiSolver.solve vs scipy solve_continuous_are on the same problems.
+
+    Interleaved, the order alternating.
 
     Problems: A = Jacobian at each row of `states` (default: an open-loop RK4 trajectory at
     1/dt, `seed`), B = `Bs[i]` (default e4), Q (default I), r, ρ. Returns µs median/p99 per
@@ -118,8 +119,10 @@ def benchmark_riccati(n_problems=2000, seed=1, dt=1e-3, r=0.01, rho=6.0, warmup=
 
 
 class ScipyTickSolver:
-    """The baseline per-tick solve: scipy's CARE with the full verification
-    (`solve_hinf_care`), the solver protocol of `HInfController`."""
+    """The baseline per-tick solve: scipy's CARE with the full verification.
+
+    `solve_hinf_care` behind the solver protocol of `HInfController`.
+    """
 
     fallbacks = 0
 
@@ -129,8 +132,11 @@ class ScipyTickSolver:
 
 
 def bench_controller_tick(traj, n_ticks=None):
-    """The controller node's tick without the executor: setpoint, Jacobian, per-tick solve,
-    gain (6.112), the command and setpoint JointState messages; per-tick solver vs scipy."""
+    """Time the controller tick, per-tick solver against scipy.
+
+    The tick without the executor: setpoint, Jacobian, per-tick solve, gain (6.112), the
+    command and setpoint JointState messages.
+    """
     from mems_control.config.factories import loop_objects
     from mems_control.ros.ros_io import joint_state
     params = traj['params']
@@ -166,9 +172,11 @@ def bench_controller_tick(traj, n_ticks=None):
 
 
 def bench_kf_step(traj, n_steps=None):
-    """One H∞ KF step (6.124–6.125): the scalar-RK4 fast path against the generic numpy RK4
-    (the same numbers, bit for bit) and filterpy's EKF, on the recorded measurements and
-    commands of `traj`, interleaved."""
+    """Time one H∞ KF step (6.124–6.125), scalar RK4 against numpy RK4 and filterpy's EKF.
+
+    The scalar-RK4 fast path and the generic numpy RK4 give the same numbers, bit for bit;
+    interleaved, on the recorded measurements and commands of `traj`.
+    """
     import mems_sim.integrate as integ
     from mems_control.numerics.estimators import make_estimator
     from mems_control.config.factories import loop_objects
@@ -210,11 +218,14 @@ def bench_kf_step(traj, n_steps=None):
 
 
 def bench_compiled(traj, n_ticks=None):
-    """Each compiled kernel's caller against the same call on the plain path (numpy/LAPACK
-    and Python floats, `jit.reference_path()`), interleaved along the recorded closed loop:
-    the plant's RK4 period (`integrate_period` with the disturbance), the H∞ KF step, the
-    per-tick Riccati solve and the controller's `compute`. µs median/p99 per side, the ratio
-    of the medians, and the largest difference seen (x, x̂, P, u)."""
+    """Time each compiled kernel's caller against the same call on the plain path.
+
+    The plain path is numpy/LAPACK and Python floats (`jit.reference_path()`); interleaved
+    along the recorded closed loop: the plant's RK4 period (`integrate_period` with the
+    disturbance), the H∞ KF step, the per-tick Riccati solve and the controller's `compute`.
+    µs median/p99 per side, the ratio of the medians, and the largest difference seen (x, x̂,
+    P, u).
+    """
     from mems_control.config.factories import loop_objects
     from mems_control.numerics.riccati.per_tick import PerTickRiccatiSolver
     from mems_sim import jit

@@ -17,8 +17,10 @@ def simulate_states(n, dt=1e-3, seed=0, x0=None):
 
 
 def closed_loop_trajectory(duration=40.0, scenario='vdp_duffing'):
-    """The ROS-free closed loop of a scenario (what `mems run` computes): dict of arrays
-    t, x, x_hat, x_d, u, the measurements y, and the objects' parameters."""
+    """Run the ROS-free closed loop of a scenario (what `mems run` computes).
+
+    Returns a dict of arrays t, x, x_hat, x_d, u, the measurements y, and the parameters.
+    """
     params, (sim, est, ctrl, steps) = build_core(scenario, duration)
     from mems_control.loop.closed_loop import run_loop
     ys = []
@@ -36,7 +38,7 @@ def closed_loop_trajectory(duration=40.0, scenario='vdp_duffing'):
 
 
 def build_core(scenario='vdp_duffing', duration=None, overrides=()):
-    """(merged params, (PlantSimulator, estimator, HInfController, steps)) of a scenario."""
+    """Return (merged params, (PlantSimulator, estimator, controller, steps)) of a scenario."""
     from mems_control.tools.session import prepare_params
     from mems_control.config.factories import loop_objects
     params = prepare_params(scenario, duration, overrides=overrides)

@@ -1,5 +1,8 @@
-"""Plant (realtime), estimator and controller as three processes: rate, deadlines, latency,
-CPU and RSS per node (sampled from /proc); the long soak run's RSS growth."""
+"""Plant (realtime), estimator and controller as three processes.
+
+Rate, deadlines, latency, CPU and RSS per node (sampled from /proc); the long soak run's RSS
+growth.
+"""
 import json
 import os
 import signal
@@ -32,8 +35,11 @@ def _proc_sample(pid):
 
 
 def _node_env(domain):
-    """The node processes' environment: ROS domain `domain`, localhost discovery, one BLAS
-    thread, this checkout first on PYTHONPATH."""
+    """Return the node processes' environment.
+
+    ROS domain `domain`, localhost discovery, one BLAS thread, this checkout first on
+    PYTHONPATH.
+    """
     env = dict(os.environ)
     env['ROS_DOMAIN_ID'] = str(domain)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -141,8 +147,11 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
 
 def bench_soak(seconds, rate=1000.0, executor='events', reliable=False, qos_depth=1,
                domain=None, sample_period=1.0):
-    """One long realtime run; RSS per node sampled every `sample_period` s: growth after
-    warm-up; the nodes' last /diagnostics (rejected inputs, safe-state entries, ...)."""
+    """Run one long realtime run.
+
+    RSS per node sampled every `sample_period` s: growth after warm-up; the nodes' last
+    /diagnostics (rejected inputs, safe-state entries, ...).
+    """
     res = bench_realtime(rate, seconds, executor, reliable, qos_depth, domain=domain,
                          sample_period=sample_period, keep_series=True, diagnostics=True)
     for node in res['nodes'].values():

@@ -13,7 +13,7 @@ from mems_control.tools.bench.targets import targets
 
 
 def machine_info():
-    """The machine and the versions the figures were measured with (and the load)."""
+    """Describe the machine, its load and the versions the figures are measured with."""
     info = {'python': platform.python_version(), 'platform': platform.platform(),
             'cpus': os.cpu_count(), 'numpy': np.__version__}
     try:
@@ -43,10 +43,12 @@ def machine_info():
 def run_bench(quick=False, realtime=True, rates=REALTIME_RATES, seconds=None, soak=0.0,
               baseline_executor='single', reliable=False, qos_depth=1, domain=None, log=None,
               repeats=3):
-    """Every section; returns the JSON-able result (with `targets`). The 1 kHz EventsExecutor
-    run, the one the targets judge, is repeated `repeats` times (its in-time fraction varies
-    by a few tenths of a percent from run to run on a shared machine): the targets take the
-    median run."""
+    """Run every section; return the JSON-able result (with `targets`).
+
+    The 1 kHz EventsExecutor run, the one the targets judge, is repeated `repeats` times (its
+    in-time fraction varies by a few tenths of a percent from run to run on a shared
+    machine): the targets take the median run.
+    """
     log = log or (lambda msg: None)
     res = {'quick': quick, 'machine': machine_info()}
     duration = 2.0 if quick else 40.0

@@ -7,7 +7,7 @@ def _f(v, fmt='.1f'):
 
 
 def format_riccati_table(res):
-    """The Riccati section as text (also `scripts/bench_riccati.py`'s output)."""
+    """Format the Riccati section as text (also `scripts/bench_riccati.py`'s output)."""
     rows = [('scipy solve_continuous_are', res['scipy_median_us'], res['scipy_p99_us'], 1.0)]
     if 'robust_median_us' in res:
         rows.append(('solve_hinf_care (scipy+verify)', res['robust_median_us'],
@@ -79,7 +79,7 @@ def _compiled_lines(cp):
 
 
 def _pair(label, a, b):
-    """A lockstep row: label and two rates in steps/s."""
+    """Format a lockstep row: label and two rates in steps/s."""
     return f"{label:<44}{a['steps_per_s']:>18.0f}{b['steps_per_s']:>18.0f}"
 
 
@@ -144,7 +144,7 @@ def _target_lines(targets):
 
 
 def format_table(res):
-    """The benchmark as a plain-text table."""
+    """Format the benchmark as a plain-text table."""
     lines = _machine_lines(res['machine'])
     lines += _riccati_lines(res['riccati'], res['riccati_1khz'])
     lines += _tick_lines(res['controller_tick'], res['kf_step'])
@@ -165,8 +165,11 @@ SOAK_COUNTS = ('safe_entries', 'clock_resets', 'predictions', 'missing_commands'
 
 
 def format_soak(s):
-    """The soak run as text: rate, deadline misses, latency; per node RSS at the start, after
-    the warm-up and at the end (growth counted after the warm-up) and the rejected inputs."""
+    """Format the soak run as text.
+
+    Rate, deadline misses, latency; per node RSS at the start, after the warm-up and at the
+    end (growth counted after the warm-up) and the rejected inputs.
+    """
     lat = s['latency']
     lines = [f"soak {s['seconds']:g} s at {s['rate_hz']:g} Hz, qos "
              f"{'reliable' if s['reliable'] else 'best effort'} depth {s['qos_depth']}: "

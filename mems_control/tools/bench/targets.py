@@ -10,8 +10,10 @@ TARGETS = {
 
 
 def median_realtime(runs, rate, executor):
-    """The run of that rate and executor with the median in-time fraction (the lower middle
-    one of an even number), or None."""
+    """Return the run of that rate and executor with the median in-time fraction.
+
+    The lower middle one of an even number; None if there is no such run.
+    """
     same = sorted((r for r in runs if r['rate_hz'] == rate and r['executor'] == executor),
                   key=lambda r: r['in_time_fraction'] or 0.0)
     return same[(len(same) - 1) // 2] if same else None
