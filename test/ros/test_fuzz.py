@@ -372,8 +372,11 @@ def well_formed(h, d):
 
 
 def check_plant(h):
-    """Commands: the stamp gate and 'future' predicted exactly (the current sample is the
-    stamp of the last /clock the plant published); one step per command answering it."""
+    """Check the plant's commands: stamp gate, `future`, one step per answer.
+
+    Commands: the stamp gate and 'future' predicted exactly (the current sample is the
+    stamp of the last /clock the plant published); one step per command answering it.
+    """
     gate = -1
     for d in h.deliveries:
         sample = [stamp_of(t, m) for t, m in h.outputs[:d.start] if t == '/clock'][-1]
@@ -498,10 +501,13 @@ def check_estimator(h):
 
 
 def check_controller(h):
-    """Estimates: stamps consistent with the history (the gate: the last accepted estimate);
+    """Check the controller's estimates: stamp gate, one command per answer.
+
+    Estimates: stamps consistent with the history (the gate: the last accepted estimate);
     each accepted one answered by one command and one setpoint with its stamp, unless a safe
     command has answered that sample already (counted as superseded); a rejected one by
-    none; a /clock tick by at most one (safe) command, with its stamp."""
+    none; a /clock tick by at most one (safe) command, with its stamp.
+    """
     clk = Clock_()
     estimates, kept = {-1}, None
     for d in h.deliveries:
@@ -770,8 +776,11 @@ def run_cases(h, topic, cases):
 
 
 def test_worst_case_commands_to_the_plant(harnesses):
-    """The plant waits at sample 0; 'future' is a command for a sample not yet published.
-    The accepted commands step it: 0, 10 ms, 20 ms answered, three samples after start."""
+    """Count the plant's worst-case commands by reason.
+
+    The plant waits at sample 0; 'future' is a command for a sample not yet published.
+    The accepted commands step it: 0, 10 ms, 20 ms answered, three samples after start.
+    """
     h = harnesses('plant')
     node = h.new_node()
     node.start()

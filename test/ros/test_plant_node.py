@@ -1,5 +1,7 @@
-"""The `plant` node (DESIGN.md §5): topics, lockstep and realtime timing, input validation,
-runtime parameters, contact; and the process entry (bad parameter files, signals).
+"""The `plant` node: topics, timing, input validation, parameters, process entry.
+
+Topics, lockstep and realtime timing, input validation, runtime parameters, contact; and the
+process entry (bad parameter files, signals).
 
 Executors are spun in-process with bounded `spin_once` loops; every test has its own
 rclpy Context. Wall-time bounds below are generous guards against hangs, not assertions on
@@ -46,10 +48,13 @@ def to_stamp(ns):
 # --------------------------------------------------------------------------------------------
 
 class FakeController(Node):
-    """Answers each measurement with `policy(self, stamp_ns, y)` (None: no answer) on
+    """A controller stand-in that answers measurements by a policy.
+
+    Answers each measurement with `policy(self, stamp_ns, y)` (None: no answer) on
     `voltage_command`, stamped with the measurement's stamp; with `hold_dropped`, answers a
     /clock tick that came without a measurement (a dropped sample, which the lockstep plant
-    waits for too) with the last command sent. Records what the plant sends."""
+    waits for too) with the last command sent. Records what the plant sends.
+    """
 
     def __init__(self, context, policy, name='fake_controller', hold_dropped=False):
         super().__init__(name, context=context)
@@ -155,13 +160,16 @@ def loop():
 
 
 def feedback(ctrl, stamp, y):
-    """A policy that depends on the measurement, so noise enters the trajectory."""
+    """Answer with a policy that depends on the measurement (noise enters the trajectory)."""
     return 0.5 * math.sin(stamp * 1e-9) - 0.3 * y[0]
 
 
 def offline_twin(plant, commands):
-    """PlantSimulator with the node's parameters, fed `commands[stamp]` (held when absent):
-    list of states at each sample, and the final state."""
+    """Run a `PlantSimulator` with the node's parameters on `commands`.
+
+    Fed `commands[stamp]` (held when absent); returns the list of states at each sample and
+    the final state.
+    """
     v = plant.params.values
     model = make_model(plant.model_name, {k: v[k] for k in plant.sim.model.params.__dict__},
                        input_mode=v['input_mode'])
@@ -223,8 +231,11 @@ def test_topic_names_and_types(loop):
 
 @pytest.mark.parametrize('executor', ['events', 'single'])
 def test_measured_subset_and_stamps(executor):
-    """measurement carries x1, x3 only; true_state x1..x4; σ_v = 0 so measurement equals
-    true_state's x1, x3 exactly; stamps (and /clock) are k·dt in exact nanoseconds."""
+    """Measure the subset x1, x3 at exact stamps.
+
+    measurement carries x1, x3 only; true_state x1..x4; σ_v = 0 so measurement equals
+    true_state's x1, x3 exactly; stamps (and /clock) are k·dt in exact nanoseconds.
+    """
     with ros_loop(executor) as lp:
         plant = lp.plant(duration=0.2)
         ctrl = lp.controller(lambda c, s, y: 0.2)
@@ -261,10 +272,13 @@ def lockstep_run(seed):
 
 
 def test_lockstep_determinism():
-    """Same seed: bit-identical trajectories, measurements and commands over two runs;
+    """Run lockstep bit for bit again, and as the offline simulator.
+
+    Same seed: bit-identical trajectories, measurements and commands over two runs;
     different seed: different. The node's trajectory is also bit-identical to an offline
     PlantSimulator fed the commands the controller sent (each sample stepped once, with the
-    answer to that sample, held over dropped samples)."""
+    answer to that sample, held over dropped samples).
+    """
     a, b, c = lockstep_run(3), lockstep_run(3), lockstep_run(4)
     for r in (a, b, c):
         assert r['reason'] == 'duration' and r['misses'] == 0
@@ -283,9 +297,12 @@ def test_lockstep_determinism():
 
 
 def test_lockstep_long_dropout_run(loop):
-    """dropout 0.99, seed 1: 605 consecutive lost samples (checked offline), each waited for
+    """Step over a long run of lost samples without a miss.
+
+    dropout 0.99, seed 1: 605 consecutive lost samples (checked offline), each waited for
     and answered on its /clock, are stepped over without a miss and without exhausting the
-    stack (regression: lockstep once recursed _publish_sample → _advance per lost sample)."""
+    stack (regression: lockstep once recursed _publish_sample → _advance per lost sample).
+    """
     noise, run, longest = NoiseModel(4, 2, dropout=0.99, seed=1), 0, 0
     for _ in range(4500):
         run = run + 1 if noise.draw()[2] else 0
@@ -299,9 +316,12 @@ def test_lockstep_long_dropout_run(loop):
 
 
 def test_lockstep_timeout_holds_last_command(loop):
-    """A controller that answers only sample 0 (u = 0.7): the plant waits lockstep_timeout,
+    """Hold the last command when lockstep times out.
+
+    A controller that answers only sample 0 (u = 0.7): the plant waits lockstep_timeout,
     counts a miss per sample and steps with u = 0.7 held; the trajectory equals the offline
-    twin with u = 0.7 throughout. A valid runtime change of lockstep_timeout is taken."""
+    twin with u = 0.7 throughout. A valid runtime change of lockstep_timeout is taken.
+    """
     plant = loop.plant(duration=0.2, lockstep_timeout=0.05)
     ctrl = loop.controller(lambda c, s, y: 0.7 if s == 0 else None)
     assert loop.spin_until(lambda: len(ctrl.meas) >= 5)
@@ -317,9 +337,12 @@ def test_lockstep_timeout_holds_last_command(loop):
 
 
 def test_lockstep_waits_for_dropped_samples_too(loop):
-    """dropout 0.3, seed 2: a controller that answers measurements only leaves each dropped
+    """Wait for dropped samples too in lockstep.
+
+    dropout 0.3, seed 2: a controller that answers measurements only leaves each dropped
     sample unanswered: the plant waits lockstep_timeout for it (one miss per dropped sample,
-    counted offline) instead of stepping past it."""
+    counted offline) instead of stepping past it.
+    """
     noise = NoiseModel(4, 2, dropout=0.3, seed=2)
     dropped = sum(bool(noise.draw()[2]) for _ in range(20))
     assert 3 <= dropped <= 12, dropped
@@ -331,9 +354,12 @@ def test_lockstep_waits_for_dropped_samples_too(loop):
 
 
 def test_holding_reported_when_commands_stop(loop):
-    """Commands for samples 0..4 only, then again from sample 12: after more than
+    """Report `holding` when commands stop, clear it when they resume.
+
+    Commands for samples 0..4 only, then again from sample 12: after more than
     hold_warn_periods (3) samples without one the plant reports `holding` (WARN, at once) and
-    holds u_4; the first command after that clears it."""
+    holds u_4; the first command after that clears it.
+    """
     plant = loop.plant(duration=0.3, lockstep_timeout=0.02, hold_warn_periods=3)
     ms = 10_000_000
     ctrl = loop.controller(lambda c, s, y: 0.1 * (s // ms) if not 5 <= s // ms < 12 else None)
@@ -354,8 +380,11 @@ def test_holding_reported_when_commands_stop(loop):
 # --------------------------------------------------------------------------------------------
 
 def test_realtime_rate(loop):
-    """rate 100 Hz: measurements arrive at 60..130 Hz over 1.5 s of wall time (generous
-    bound for a loaded machine), with consecutive sample stamps."""
+    """Publish at the realtime rate.
+
+    rate 100 Hz: measurements arrive at 60..130 Hz over 1.5 s of wall time (generous
+    bound for a loaded machine), with consecutive sample stamps.
+    """
     plant = loop.plant(mode='realtime', rate=100.0, duration=0.0)
     ctrl = loop.controller(lambda c, s, y: 0.1)
     assert loop.spin_until(lambda: len(ctrl.meas) >= 1, 10.0), 'realtime plant never started'
@@ -373,10 +402,13 @@ def test_realtime_rate(loop):
 # --------------------------------------------------------------------------------------------
 
 def test_bad_commands_rejected_and_counted(loop):
-    """At sample 5 the controller sends only bad commands: NaN, Inf, 2 efforts for 1 name,
+    """Reject and count bad commands, hold the last good one.
+
+    At sample 5 the controller sends only bad commands: NaN, Inf, 2 efforts for 1 name,
     no effort, wrong name, duplicate names, stale / duplicate / future stamps. All are
     rejected and counted by reason; the plant holds the last good command (u_4), times out
-    once, and goes on; the trajectory is the offline twin's with u_5 = u_4."""
+    once, and goes on; the trajectory is the offline twin's with u_5 = u_4.
+    """
     plant = loop.plant(duration=0.2, lockstep_timeout=0.3)
     seen_u = {}
     ms = 10_000_000
@@ -426,9 +458,12 @@ READ_ONLY = [('model', 'microactuator'), ('measured', ['x1']), ('seed', 5),
 
 
 def test_invalid_parameter_changes_refused_loop_keeps_running(loop):
-    """Each invalid value (what `ros2 param set` ends in) → successful False with a reason
+    """Refuse invalid parameter changes; the loop keeps running.
+
+    Each invalid value (what `ros2 param set` ends in) → successful False with a reason
     naming the parameter; the old value stays (parameter, committed values, simulator); a
-    batch with one bad value is refused whole; the loop keeps running."""
+    batch with one bad value is refused whole; the loop keeps running.
+    """
     plant = loop.plant(duration=0.0, sigma_v=0.01)
     ctrl = loop.controller(feedback)
     assert loop.spin_until(lambda: len(ctrl.meas) >= 20)
@@ -458,8 +493,11 @@ def test_invalid_parameter_changes_refused_loop_keeps_running(loop):
 
 
 def test_valid_runtime_sigma_v_change(loop):
-    """σ_v 0 → 0.5 at runtime: residuals measurement − true_state are exactly 0 before and
-    exactly 0.5·v_k after (v_k the seeded standard normals, 1e-12), switching once."""
+    """Take a valid runtime change of sigma_v at once.
+
+    σ_v 0 → 0.5 at runtime: residuals measurement − true_state are exactly 0 before and
+    exactly 0.5·v_k after (v_k the seeded standard normals, 1e-12), switching once.
+    """
     plant = loop.plant(duration=1.0, sigma_v=0.0, seed=5)
     ctrl = loop.controller(feedback)
     assert loop.spin_until(lambda: len(ctrl.meas) >= 30)
@@ -489,8 +527,11 @@ def test_valid_runtime_sigma_v_change(loop):
 # --------------------------------------------------------------------------------------------
 
 def test_microactuator_contact_ends_run(loop):
-    """u = 3 (3 × pull-in) drives the plates into contact: finish_reason 'contact', finished,
-    state finite with x ≥ 1, an ERROR diagnostic with contact True; no exception."""
+    """End the run on plate contact.
+
+    u = 3 (3 × pull-in) drives the plates into contact: finish_reason 'contact', finished,
+    state finite with x ≥ 1, an ERROR diagnostic with contact True; no exception.
+    """
     plant = loop.plant(model='microactuator', initial_state=[0.0, 0.0, 0.0], dt=0.05,
                        duration=0.0)
     ctrl = loop.controller(lambda c, s, y: 3.0)
@@ -558,8 +599,11 @@ def test_bad_parameter_file_clean_error(tmp_path, body, needles, run_node, ros_a
 @pytest.mark.parametrize('sig,mode', [(signal.SIGTERM, 'lockstep'), (signal.SIGINT, 'realtime'),
                                       (signal.SIGTERM, 'realtime')])
 def test_signal_ends_running_plant_cleanly(sig, mode, node_process, ros_args):
-    """A plant process looping with an in-process controller: SIGTERM/SIGINT → exit 0, no
-    traceback."""
+    """End a running plant process cleanly on a signal.
+
+    A plant process looping with an in-process controller: SIGTERM/SIGINT → exit 0, no
+    traceback.
+    """
     proc = node_process('plant', *ros_args(params={'mode': mode, 'start_delay': 0.05},
                                            remaps={'__node': 'plant_proc'}))
     try:
@@ -575,9 +619,12 @@ def test_signal_ends_running_plant_cleanly(sig, mode, node_process, ros_args):
 
 
 def test_periodic_diagnostics_wait_for_the_gap_after_a_tick(loop):
-    """While ticks are answered, the timer's /diagnostics is sent by the next `tick_done`
+    """Send periodic /diagnostics in the gap after a tick.
+
+    While ticks are answered, the timer's /diagnostics is sent by the next `tick_done`
     (the gap after a tick), not by the timer; idle, or when no tick came for a whole
-    period, the timer sends it itself. Immediate ones (state changes) are not deferred."""
+    period, the timer sends it itself. Immediate ones (state changes) are not deferred.
+    """
     plant = loop.plant(autostart=False, diagnostics_period=3600.0)
     sent = []
     plant.pub_diag.publish = sent.append

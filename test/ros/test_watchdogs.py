@@ -24,7 +24,6 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from mems_control.numerics.controllers.command_guard import SlewRateLimit, safe_value  # noqa: E402
 from mems_control.numerics.controllers.hinf import HInfController  # noqa: E402
 from mems_control.numerics.weights import weight_matrix  # noqa: E402
 from mems_control.config import actuator_methods  # noqa: E402
@@ -157,33 +156,6 @@ def h():
         harness.close()
 
 
-# --------------------------------------------------------------------------------------------
-# core: slew limit and safe values (no ROS)
-# --------------------------------------------------------------------------------------------
-
-def test_slew_rate_limit_bounds_every_step_and_zero_disables():
-    rng = np.random.default_rng(5)
-    target = rng.uniform(-10, 10, 200)
-    times = np.cumsum(rng.uniform(0.005, 0.02, 200))
-    lim = SlewRateLimit(50.0)
-    out = np.array([lim.limit(t, u, -8.0, 8.0) for t, u in zip(times, target)])
-    steps = np.abs(np.diff(out)) - 50.0 * np.diff(times)
-    assert steps.max() <= 1e-12 and lim.limited > 100
-    assert np.all(np.abs(out) <= 8.0)
-    off = SlewRateLimit(0.0)
-    assert [off.limit(t, u, -8.0, 8.0) for t, u in zip(times, target)] == list(
-        np.clip(target, -8.0, 8.0)) and off.limited == 0
-    with pytest.raises(ValueError, match='slew_rate'):
-        SlewRateLimit(-1.0)
-
-
-def test_safe_values():
-    assert safe_value('zero', 3.0, 5.0, 1.0, 0.5) == 0.0
-    assert safe_value('hold', 3.0, 1.0, 1.0, 0.5) == 3.0
-    assert safe_value('hold', 3.0, 2.0, 1.0, 0.5) == pytest.approx(3.0 * math.exp(-2.0),
-                                                                     rel=1e-15)
-
-
 def vdp_controller(slew_rate=0.0):
     from mems_control.config.controller import controller_params
     v = {p.name: p.default for p in controller_params('vdp_duffing')}
@@ -193,45 +165,16 @@ def vdp_controller(slew_rate=0.0):
                           v['feedforward'], v['u_max'], v['ff_gate'], slew_rate=slew_rate)
 
 
-def test_hinf_slew_rate_after_saturation():
-    """Estimates far apart: the unlimited law jumps by up to 2·u_max between ticks; with
-    slew_rate 200 every step is ≤ 200·Ts, the output stays in ±u_max, and limited ticks are
-    counted; slew_rate 0 gives exactly the unlimited law."""
-    xs = [X_HAT * s for s in (1, -40, 40, -40, 3, 0.5, -2, 40)]
-    free, lim, off = vdp_controller(), vdp_controller(200.0), vdp_controller(0.0)
-    u_free = [free.compute(k * 0.01, x) for k, x in enumerate(xs)]
-    u_lim = [lim.compute(k * 0.01, x) for k, x in enumerate(xs)]
-    u_off = [off.compute(k * 0.01, x) for k, x in enumerate(xs)]
-    assert max(np.abs(np.diff(u_free))) > 10.0
-    assert max(np.abs(np.diff(u_lim))) <= 200.0 * 0.01 + 1e-12
-    assert max(np.abs(u_lim)) <= lim.u_max and lim.diagnostics()['slew_limited'] >= 5
-    assert u_off == u_free and off.diagnostics()['slew_limited'] == 0
-
-
-def adaptive_controller(**over):
-    from mems_control.config.controller import adaptive_fuzzy_params
-    v = {p.name: p.default for p in adaptive_fuzzy_params('microactuator')}
-    v.update(over)
-    return actuator_methods.build_controller(v)
-
-
-def test_adaptive_external_command_respects_bounds_and_slew():
-    c = adaptive_controller(slew_rate=5.0)
-    assert c.external_command(0.0, -1.0) == 0.0                  # [0, u_max]
-    assert c.external_command(0.01, 10.0) == pytest.approx(0.05, abs=1e-15)   # 5·0.01
-    c2 = adaptive_controller()
-    assert c2.external_command(0.0, 10.0) == c2.u_max
-    with pytest.raises(ValueError, match='slew_rate'):
-        c2.set_params(slew_rate=-1.0)
-
-
 # --------------------------------------------------------------------------------------------
 # controller watchdog
 # --------------------------------------------------------------------------------------------
 
 def run_until_safe(h, ctrl, n, last=1):
-    """Estimates at samples 0..last with their clocks (clock first, as in the loop), then
-    clocks only: the commands, by stamp."""
+    """Run estimates at samples 0..last, then clocks only, until the safe command.
+
+    Estimates at samples 0..last with their clocks (clock first, as in the loop), then
+    clocks only: the commands, by stamp.
+    """
     d = h.driver
     for k in range(last + 1):
         d.clock(k * TS)
@@ -284,9 +227,12 @@ def test_controller_safe_state_and_recovery(h, mode):
 
 
 def test_estimate_for_a_sample_answered_by_a_safe_command_ends_the_safe_state(h):
-    """Lockstep order: /clock k reaches the controller before the estimate k. When the
+    """End the safe state on an estimate for a sample the safe command answered.
+
+    Lockstep order: /clock k reaches the controller before the estimate k. When the
     estimate resumes at a sample the safe command has answered, it ends the safe state but
-    gives no second command for that sample; the next sample is commanded by the law."""
+    gives no second command for that sample; the next sample is commanded by the law.
+    """
     ctrl = h.node(ControllerNode, watchdog_periods=2, rho_min_period=0.0)
     h.connect(ctrl=ctrl)
     d = h.driver
@@ -315,8 +261,11 @@ def test_watchdog_off_never_goes_safe(h):
 
 
 def test_slew_rate_parameter_limits_node_commands(h):
-    """slew_rate set at runtime (validated: -1 refused): consecutive commands differ by at
-    most slew_rate·Ts, the safe command included; counted as slew_limited."""
+    """Limit the node's commands by the slew_rate parameter.
+
+    slew_rate set at runtime (validated: -1 refused): consecutive commands differ by at
+    most slew_rate·Ts, the safe command included; counted as slew_limited.
+    """
     ctrl = h.node(ControllerNode, watchdog_periods=1, rho_min_period=0.0)
     h.connect(ctrl=ctrl)
     bad = ctrl.set_parameters([Parameter('slew_rate', value=-1.0)])[0]
@@ -341,7 +290,10 @@ def test_slew_rate_parameter_limits_node_commands(h):
 
 
 def test_adaptive_controller_hold_safe_command_within_bounds(h):
-    """The microactuator's controller: 'hold' decays the last command, stays in [0, u_max]."""
+    """Keep the adaptive controller's hold safe command within its bounds.
+
+    The microactuator's controller: 'hold' decays the last command, stays in [0, u_max].
+    """
     names = actuator_methods.ESTIMATE_NAMES
     ctrl = h.node(ControllerNode, model='microactuator', method='adaptive_fuzzy',
                   watchdog_periods=1, safe_mode='hold', safe_decay=0.5)

@@ -1,6 +1,8 @@
-"""Fault injection (issue #6): plant, estimator and controller of vdp_duffing.yaml as three
-processes, the plant in realtime at 100 Hz, on the test's private ROS domain. One node is
-killed with SIGKILL once tracking has converged, then restarted:
+"""Fault injection: a loop node killed with SIGKILL and restarted, the others recover.
+
+Plant, estimator and controller of vdp_duffing.yaml as three processes, the plant in
+realtime at 100 Hz, on the test's private ROS domain. One node is killed with SIGKILL once
+tracking has converged, then restarted:
 
 * estimator: the controller's watchdog publishes the safe command (0 V) at most 5 periods
   after the last estimate it received, /diagnostics says `safe_state`; after the restart the
@@ -48,7 +50,7 @@ SCENARIO = 'vdp_duffing'
 DT_NS = 10_000_000            # sampling period of vdp_duffing.yaml (0.01)
 RATE = 100.0                  # realtime plant: one simulated unit per wall second
 WATCHDOG = 4                  # controller watchdog_periods (the default)
-DETECT_PERIODS = 5            # issue #6: the safe command within 5 control periods
+DETECT_PERIODS = 5            # the safe command within 5 control periods (required)
 BOUND = 0.02                  # acceptance bound of x1 (test_hinf_loop.TRACKING_BOUND)
 WINDOW = 1.0                  # simulated units of the tracking RMS
 RECOVERY = 15.0               # simulated units (module docstring)
@@ -77,8 +79,10 @@ def flag(diag, key):
 
 
 class Tracking:
-    """Trailing RMS of x1 − x1_d over WINDOW simulated units, fed with true_state; a clock
-    jump back (a restarted plant) empties the window."""
+    """Trailing RMS of x1 − x1_d over WINDOW simulated units, fed with true_state.
+
+    A clock jump back (a restarted plant) empties the window.
+    """
 
     def __init__(self, reference):
         self.reference = reference
@@ -173,7 +177,7 @@ class FaultLoop:
         return time.monotonic()
 
     def kill(self, name):
-        """kill -9; returns the wall time of the kill."""
+        """Kill -9 the node; returns the wall time of the kill."""
         self.expected.discard(name)
         wall = time.monotonic()
         self.procs[name].kill()
@@ -204,8 +208,11 @@ class FaultLoop:
         self.figures['converged_at'] = tr.last_ns * 1e-9
 
     def await_recovery(self, since_ns):
-        """Arm the tracking at `since_ns`; wait for a window below the bound (or RECOVERY
-        simulated units past it); the recovery in simulated units and its wall time."""
+        """Arm the tracking at `since_ns` and wait for a window below the bound.
+
+        Waits at most RECOVERY simulated units past it; returns the recovery in simulated
+        units and its wall time.
+        """
         tr = self.lis.tracking
         tr.arm(since_ns)
         self.spin_until(lambda: tr.recovered is not None or (
@@ -219,8 +226,10 @@ class FaultLoop:
         return recovery, tr.recovered[1]
 
     def finish(self):
-        """SIGTERM to the running nodes: each exits 0 without a traceback; figures from the
-        last plant's timing summary."""
+        """Send SIGTERM to the running nodes: each exits 0 without a traceback.
+
+        The figures come from the last plant's timing summary.
+        """
         for name in sorted(self.expected):
             self.procs[name].stop()
             self.procs[name].assert_clean_exit()
