@@ -34,8 +34,11 @@ class ClockOutcome(enum.Enum):
 
 
 class ClockTick(NamedTuple):
-    """An accepted stamp: its outcome, the stamp before it, and for a reset the kept stale
-    sample stamped at the new clock, (stamp_ns, sample), if there is one."""
+    """An accepted stamp.
+
+    Its outcome, the stamp before it, and for a reset the kept stale sample stamped at the
+    new clock, (stamp_ns, sample), if there is one.
+    """
 
     outcome: ClockOutcome
     previous_ns: Optional[int]

@@ -43,12 +43,15 @@ def _nothing(*args):
 
 
 class SamplePairing:
-    """Feeds `estimator.step` samples paired with their commands; `output(x_hat)` is what an
-    estimate publishes. `clock` is the followed `ClockFollower` (its period). The owner is
-    told through `publish(t_ns, out)`, then `degraded_changed(degraded)`, then `answered()`
-    (the tick is answered); `wait_for_measurement(waiting)` starts (True) or stops its
-    `loss_wait` timer, whose end it reports with `loss_timeout`; `log(level, key, message,
-    period=2.0)` as `ros_io.ThrottledLog`."""
+    """Feeds `estimator.step` samples paired with their commands.
+
+    `output(x_hat)` is what an estimate publishes; `clock` is the followed `ClockFollower`
+    (its period). The owner is told through `publish(t_ns, out)`, then
+    `degraded_changed(degraded)`, then `answered()` (the tick is answered);
+    `wait_for_measurement(waiting)` starts (True) or stops its `loss_wait` timer, whose end
+    it reports with `loss_timeout`; `log(level, key, message, period=2.0)` as
+    `ros_io.ThrottledLog`.
+    """
 
     def __init__(self, estimator, output, clock, loss_wait, command_wait, max_predictions, *,
                  publish, answered=_nothing, degraded_changed=_nothing,
@@ -82,7 +85,7 @@ class SamplePairing:
 
     # -- events -----------------------------------------------------------------------------
     def command(self, stamp_ns, u):
-        """The command `u` answering sample `stamp_ns`."""
+        """Take the command `u` answering sample `stamp_ns`."""
         self.commands[stamp_ns] = self.u_last = u
         while len(self.commands) > COMMAND_HISTORY:
             self.commands.popitem(last=False)
@@ -101,7 +104,7 @@ class SamplePairing:
                 pass                 # the step itself will meet and report it
 
     def measurement(self, t_ns, y, now):
-        """Measurement y of sample t_ns (newer than `newest_ns`), at wall time `now`."""
+        """Take measurement y of sample t_ns (newer than `newest_ns`) at wall time `now`."""
         if self.awaited_ns is not None:
             if t_ns == self.awaited_ns:
                 self._stop_waiting()
@@ -110,7 +113,7 @@ class SamplePairing:
         self._sample(t_ns, y, now)
 
     def clock_tick(self, t_ns, now):
-        """An accepted /clock stamp (after the reset, if it was one)."""
+        """Take an accepted /clock stamp (after the reset, if it was one)."""
         self.loss_timeout(now)       # an earlier tick still waiting: its sample was lost
         if t_ns > self.newest_ns:    # no measurement for this sample (yet)
             if self.loss_wait <= 0:
@@ -120,7 +123,7 @@ class SamplePairing:
                 self._wait_for_measurement(True)
 
     def loss_timeout(self, now):
-        """The awaited tick's measurement did not come: its sample was lost."""
+        """End the loss wait: the awaited tick's measurement did not come, its sample is lost."""
         t_ns = self.awaited_ns
         if t_ns is None:
             return
@@ -129,12 +132,12 @@ class SamplePairing:
             self._sample(t_ns, None, now)
 
     def timer(self, now):
-        """A pending sample that waited `command_wait` for its command takes the last one."""
+        """Give a sample that waited `command_wait` for its command the last one received."""
         if self.pending is not None and now - self.pending.since >= self.command_wait:
             self._flush_pending()
 
     def reset(self):
-        """The clock went back: the initial prior, nothing pending, not degraded."""
+        """Start again (the clock went back): the initial prior, nothing pending."""
         self.est.reset()
         self.commands.clear()
         self.u_last = 0.0
@@ -150,8 +153,10 @@ class SamplePairing:
         self._wait_for_measurement(False)
 
     def _sample(self, t_ns, y, now):
-        """Sample t_ns (y None: missing): processed now, or pending the command that
-        answers the previous sample."""
+        """Process sample t_ns (y None: missing) now, or pending its command.
+
+        The command is the one that answers the previous sample.
+        """
         if self.pending is not None:     # its command never came: use the last one
             self._flush_pending()
         if self.prev_ns is None:
@@ -203,9 +208,11 @@ class SamplePairing:
             self.unpublished_predictions += 1
 
     def _step_through_gap(self, t_ns, u_prev):
-        """Step the samples between the last one and t_ns that nothing announced with
-        y = None (unpublished, at most MAX_GAP_STEPS); returns the command over the last
-        interval before t_ns."""
+        """Step the samples before t_ns that nothing announced with y = None.
+
+        Unpublished, at most MAX_GAP_STEPS; returns the command over the last interval
+        before t_ns.
+        """
         period = self.clock.period_ns
         if self.prev_ns is None or not period:
             return u_prev

@@ -166,16 +166,18 @@ class JointStateView:
         self._fields = f[2:]
 
     def read(self, names, field='position'):
-        """The values of `names` in `field`, validated as `ros_io.read_joint_state` does."""
+        """Return the values of `names` in `field`, validated as `read_joint_state` does."""
         return values_by_name(self.names, self._fields[FIELDS.index(field)], names, field)
 
 
 class JointStateReader:
-    """A subscription's reader: `read(msg)` → (stamp_ns, values as a float array), validated
-    as `ros_io.read_joint_state` does (InputRejected with the reason; 'malformed' for bytes
-    that are no serialized JointState). `msg` is raw CDR bytes
-    or a message object. Bytes laid out as `JointStateEncoder(names, field)` writes them (the
-    other loop nodes) are read at fixed offsets; anything else is decoded in full."""
+    """A subscription's reader: `read(msg)` → (stamp_ns, values as a float array).
+
+    Validated as `ros_io.read_joint_state` does (InputRejected with the reason; 'malformed'
+    for bytes that are no serialized JointState). `msg` is raw CDR bytes or a message object.
+    Bytes laid out as `JointStateEncoder(names, field)` writes them (the other loop nodes)
+    are read at fixed offsets; anything else is decoded in full.
+    """
 
     def __init__(self, names, field='position'):
         self.names = tuple(names)
@@ -213,9 +215,12 @@ def encode_clock(stamp_ns):
 
 
 def read_clock(msg):
-    """Stamp in ns of a rosgraph_msgs/Clock, raw CDR bytes (12: encapsulation, int32 sec,
-    uint32 nanosec) or a message object; InputRejected('malformed') for a stamp before 0 or
-    nanosec ≥ 1e9, or bytes that are no Clock."""
+    """Return the stamp in ns of a rosgraph_msgs/Clock.
+
+    `msg` is raw CDR bytes (12: encapsulation, int32 sec, uint32 nanosec) or a message
+    object; InputRejected('malformed') for a stamp before 0 or nanosec ≥ 1e9, or bytes that
+    are no Clock.
+    """
     if isinstance(msg, (bytes, bytearray, memoryview)):
         data = bytes(msg)
         if len(data) >= 12 and data[:2] == b'\x00\x01':
@@ -235,7 +240,7 @@ def read_clock(msg):
 
 
 def self_test():
-    """True if this process's rclpy serializes JointState as this module does."""
+    """Tell whether this process's rclpy serializes JointState as this module does."""
     try:
         from rclpy.serialization import deserialize_message, serialize_message
         from sensor_msgs.msg import JointState
@@ -283,8 +288,11 @@ def enabled():
 
 
 def writer(names, field='position'):
-    """f(stamp_ns, values) → what a loop publisher publishes: CDR bytes when `enabled()`,
-    else a JointState message (the values in `field`, for the fixed `names`)."""
+    """Return f(stamp_ns, values) → what a loop publisher publishes.
+
+    CDR bytes when `enabled()`, else a JointState message (the values in `field`, for the
+    fixed `names`).
+    """
     names = tuple(names)
     if enabled():
         encode = JointStateEncoder(names, field).encode
@@ -296,8 +304,10 @@ def writer(names, field='position'):
 
 
 def clock_writer():
-    """f(stamp_ns) → what the plant publishes on /clock: `encode_clock` bytes when
-    `enabled()`, else a Clock message."""
+    """Return f(stamp_ns) → what the plant publishes on /clock.
+
+    `encode_clock` bytes when `enabled()`, else a Clock message.
+    """
     if enabled():
         return encode_clock
     from rosgraph_msgs.msg import Clock
@@ -305,12 +315,14 @@ def clock_writer():
 
 
 def publish_function(pub):
-    """The call a loop node publishes with on `pub` (`LoopNode.bind_publish`): when the loop
-    publishes CDR bytes (`enabled()`) rclpy's own `publish_raw` on the publisher's handle,
-    which is what `Publisher.publish` calls for bytes after its type checks and handle
-    context (~2 µs of ~4–5 a publication, six a lockstep step); else `pub.publish`. The
-    seam for a test that counts or captures what a node publishes: wrap this function while
-    the node is built."""
+    """Return the call a loop node publishes with on `pub` (`LoopNode.bind_publish`).
+
+    When the loop publishes CDR bytes (`enabled()`) rclpy's own `publish_raw` on the
+    publisher's handle, which is what `Publisher.publish` calls for bytes after its type
+    checks and handle context (~2 µs of ~4–5 a publication, six a lockstep step); else
+    `pub.publish`. The seam for a test that counts or captures what a node publishes: wrap
+    this function while the node is built.
+    """
     raw = getattr(pub.handle, 'publish_raw', None) if enabled() else None
     return pub.publish if raw is None else raw
 
@@ -321,5 +333,5 @@ def reader(names, field='position'):
 
 
 def raw():
-    """The `raw` argument of the loop nodes' JointState subscriptions."""
+    """Return the `raw` argument of the loop nodes' JointState subscriptions."""
     return enabled()

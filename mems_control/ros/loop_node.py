@@ -1,9 +1,10 @@
-"""What every node of the loop shares: model parameter, stamp gate, rejections, diagnostics,
-and (estimator, controller) the plant's /clock, followed by a `ClockFollower`.
+"""What every node of the loop shares.
 
-A node that follows the clock (`follow_clock`) gets its hooks called for each accepted
-stamp: `on_clock_reset` when it went back (a restarted plant), then `on_restart_sample` with
-the kept stale sample stamped there, if any, then `on_clock`.
+The model parameter, the stamp gate, rejections, diagnostics, and (estimator, controller) the
+plant's /clock, followed by a `ClockFollower`. A node that follows the clock (`follow_clock`)
+gets its hooks called for each accepted stamp: `on_clock_reset` when it went back (a
+restarted plant), then `on_restart_sample` with the kept stale sample stamped there, if any,
+then `on_clock`.
 """
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
@@ -27,7 +28,8 @@ class LoopNode(Node):
 
     Built with `automatically_declare_parameters_from_overrides`: the parameter file's
     names are declared at once, so that `override` reads them and `ParameterSet` refuses
-    unknown ones."""
+    unknown ones.
+    """
 
     component = 'node'
 
@@ -48,15 +50,18 @@ class LoopNode(Node):
         self._ticking = False           # a tick was answered since the last period
 
     def announce_ready(self, detail):
-        """The node's start-up line, once it is built; it also pays two first-use costs before
-        the loop runs rather than inside a tick: rclpy's first log call (~60 ms with numba
-        loaded: inspect's module cache) and the first DiagnosticArray conversion (~35 ms)."""
+        """Log the node's start-up line, once it is built.
+
+        It also pays two first-use costs before the loop runs rather than inside a tick:
+        rclpy's first log call (~60 ms with numba loaded: inspect's module cache) and the
+        first DiagnosticArray conversion (~35 ms).
+        """
         serialize_message(DiagnosticArray(status=[diagnostic_status(
             'warm-up', self.model_name, {'x': 0.0})]))
         self.get_logger().info(f'{self.component} ready: {detail}')
 
     def override(self, name, default):
-        """The value the parameter file gives `name` (before ParameterSet declares it)."""
+        """Return the parameter file's value of `name` (before ParameterSet declares it)."""
         return self.get_parameter_or(name, Parameter(name, value=default)).value
 
     def declare_params(self, specs, apply):
@@ -74,9 +79,11 @@ class LoopNode(Node):
         check_newer(stamp_ns, self.last_stamp_ns if newest_ns is None else newest_ns)
 
     def gated_sample(self, topic, read, msg, newest_ns):
-        """(stamp_ns, values) of a loop sample (`read(msg)`) newer than `newest_ns` and not
-        `future`; else None, the refusal counted under `topic` (a stale one kept: a
-        restarted plant's first sample)."""
+        """Return (stamp_ns, values) of a loop sample (`read(msg)`), or None.
+
+        None if the sample is not newer than `newest_ns` or is `future`, the refusal counted
+        under `topic` (a stale one kept: a restarted plant's first sample).
+        """
         try:
             t_ns, values = read(msg)
         except InputRejected as exc:
@@ -94,9 +101,12 @@ class LoopNode(Node):
 
     # -- /clock -----------------------------------------------------------------------------
     def follow_clock(self):
-        """Subscribe the plant's /clock with the loop QoS: reliable by default, since a lost
-        tick would cost the estimator's prediction of a dropped sample (lockstep waits for
-        it) and the watchdog a tick; best effort when the loop is."""
+        """Subscribe the plant's /clock with the loop QoS.
+
+        Reliable by default, since a lost tick would cost the estimator's prediction of a
+        dropped sample (lockstep waits for it) and the watchdog a tick; best effort when the
+        loop is.
+        """
         self.clock_follower = ClockFollower()
         self.create_subscription(Clock, '/clock', self._on_clock, self.qos, raw=fast_io.raw())
 
@@ -132,14 +142,14 @@ class LoopNode(Node):
         self.on_clock(t_ns)
 
     def on_clock(self, t_ns):
-        """A new /clock stamp (after a reset, if it was one)."""
+        """Take a new /clock stamp (after a reset, if it was one)."""
 
     def on_clock_reset(self, t_ns):
-        """The clock went back to t_ns: forget stamps and state (override)."""
+        """Forget stamps and state: the clock went back to t_ns (override)."""
         self.last_stamp_ns = -1
 
     def on_restart_sample(self, t_ns, sample):
-        """The kept stale sample stamped t_ns, after the reset at t_ns (override)."""
+        """Take the kept stale sample stamped t_ns, after the reset at t_ns (override)."""
 
     def check_future(self, stamp_ns):
         """Refuse a stamp more than FUTURE_PERIODS periods after the latest /clock."""
@@ -158,14 +168,17 @@ class LoopNode(Node):
         raise NotImplementedError
 
     def diagnostics_stamp_ns(self):
-        """The stamp of the node's /diagnostics: its last sample's."""
+        """Return the stamp of the node's /diagnostics: its last sample's."""
         return max(self.last_stamp_ns, 0)
 
     def start_diagnostics(self, period):
-        """Periodic /diagnostics every `period` s. While the loop runs, each is sent in the
-        gap after the node's next answered tick (`tick_done`), not whenever the timer fires:
-        building and sending one takes ~0.1–0.2 ms, enough to make a 1 kHz tick late if it
-        falls between a measurement and its command. Idle (no tick for a period): at once."""
+        """Publish /diagnostics every `period` s.
+
+        While the loop runs, each is sent in the gap after the node's next answered tick
+        (`tick_done`), not whenever the timer fires: building and sending one takes ~0.1–0.2
+        ms, enough to make a 1 kHz tick late if it falls between a measurement and its
+        command. Idle (no tick for a period): at once.
+        """
         self.create_timer(period, self._on_diagnostics_timer)
 
     def _on_diagnostics_timer(self):
@@ -176,7 +189,7 @@ class LoopNode(Node):
             self.publish_diagnostics()
 
     def tick_done(self):
-        """The node has answered a tick (the gap before the next one begins)."""
+        """Mark a tick answered (the gap before the next one begins)."""
         self._ticking = True
         if self._diagnostics_due:
             self.publish_diagnostics()

@@ -29,7 +29,7 @@ RCLPY_PARAMETERS = ('use_sim_time', 'start_type_description_service')
 
 
 def descriptor(param):
-    """The ParameterDescriptor of a schema `Param`: description, read-only, range."""
+    """Return the ParameterDescriptor of a schema `Param`: description, read-only, range."""
     text = param.description
     if param.choices:
         text += f' One of: {", ".join(param.choices)}.'

@@ -19,8 +19,11 @@ def stamp_to_ns(stamp):
 
 
 def checked_stamp_ns(sec, nanosec, what='stamp'):
-    """ns of an incoming (sec, nanosec); InputRejected('malformed') before 0 or for
-    nanosec ≥ 1e9 (no sample of the loop is stamped so: the same rule on every topic)."""
+    """Return the ns of an incoming (sec, nanosec).
+
+    InputRejected('malformed') before 0 or for nanosec ≥ 1e9 (no sample of the loop is
+    stamped so: the same rule on every topic).
+    """
     if sec < 0 or not 0 <= nanosec < NS_PER_S:
         raise InputRejected('malformed', f'{what} sec={sec} nanosec={nanosec}')
     return int(sec) * NS_PER_S + int(nanosec)
@@ -54,8 +57,10 @@ def read_joint_state(msg, names, field='position'):
 
 
 def values_by_name(msg_names, values, names, field='position'):
-    """`values` (a message's `field`, listed for `msg_names`) in the order of `names`,
-    validated: the rejections of `read_joint_state` (also used on raw CDR, `fast_io`)."""
+    """Return `values` (a message's `field`, listed for `msg_names`) in the order of `names`.
+
+    Validated: the rejections of `read_joint_state` (also used on raw CDR, `fast_io`).
+    """
     if len(values) != len(msg_names):
         raise InputRejected('size', f'{len(msg_names)} names but {len(values)} {field} values')
     if tuple(msg_names) == tuple(names):
@@ -71,11 +76,13 @@ def values_by_name(msg_names, values, names, field='position'):
 
 
 class ThrottledLog:
-    """`log(level, key, message, period)` (level 'error', 'warning' or 'info'): rclpy's logger
-    at most once per `period` s per key,
-    the throttle checked first. rclpy's own throttle runs after it has looked up the caller's
-    frame (inspect over every loaded module: ~3 ms a call here, ~60 ms the first time with
-    numba loaded), a stall of several ticks at 1 kHz even for a suppressed message."""
+    """Rclpy's logger at most once per `period` s per key, the throttle checked first.
+
+    `log(level, key, message, period)`, level 'error', 'warning' or 'info'. rclpy's own
+    throttle runs after it has looked up the caller's frame (inspect over every loaded
+    module: ~3 ms a call here, ~60 ms the first time with numba loaded), a stall of several
+    ticks at 1 kHz even for a suppressed message.
+    """
 
     def __init__(self, logger):
         self.logger = logger
@@ -115,7 +122,7 @@ class RejectionLog:
 
 
 def loop_qos(reliable=True, depth=10):
-    """QoS of the loop topics: reliable keep-last by default, best effort as an option."""
+    """Return the loop topics' QoS: reliable keep-last by default, best effort as an option."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE if reliable
                       else ReliabilityPolicy.BEST_EFFORT,
@@ -123,7 +130,7 @@ def loop_qos(reliable=True, depth=10):
 
 
 def diagnostic_status(name, hardware_id, values, level=DiagnosticStatus.OK, message='ok'):
-    """A DiagnosticStatus with `values` (a mapping) as key/value strings."""
+    """Return a DiagnosticStatus with `values` (a mapping) as key/value strings."""
     status = DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id)
     status.values = [KeyValue(key=str(k), value=_fmt(v)) for k, v in values.items()]
     return status

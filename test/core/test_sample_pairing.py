@@ -1,5 +1,8 @@
-"""`SamplePairing` without ROS, fed event sequences: the command wait, losses and the
-degraded state, gap stepping, the reset, the stamp gate after a prediction."""
+"""`SamplePairing` without ROS, fed event sequences.
+
+The command wait, losses and the degraded state, gap stepping, the reset, the stamp gate
+after a prediction.
+"""
 import numpy as np
 import pytest
 

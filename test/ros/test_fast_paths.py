@@ -248,8 +248,11 @@ def test_clock_writer_falls_back_to_message_objects_when_disabled(monkeypatch):
 
 
 def test_publish_function_sends_the_same_bytes(monkeypatch):
-    """The handle's publish_raw when enabled (what Publisher.publish calls for bytes), the
-    message-object path when disabled; a node binds it once (`LoopNode.bind_publish`)."""
+    """Publish with the handle's publish_raw when enabled, `publish` when disabled.
+
+    publish_raw is what Publisher.publish calls for bytes; a node binds the function once
+    (`LoopNode.bind_publish`).
+    """
     import time
 
     import rclpy

@@ -192,8 +192,9 @@ def declared_nodes():
             ('controller', lambda c: ControllerNode(context=c)),
             ('plant microactuator', lambda c: PlantNode(context=c, parameter_overrides=ma + [
                 P('initial_state', value=[0.0, 0.0, 0.0])])),
-            ('estimator microactuator', lambda c: EstimatorNode(context=c, parameter_overrides=ma + [
-                P('method', value='flatness_observer'), P('measured', value=['x'])])),
+            ('estimator microactuator', lambda c: EstimatorNode(
+                context=c, parameter_overrides=ma + [P('method', value='flatness_observer'),
+                                                     P('measured', value=['x'])])),
             ('controller microactuator', lambda c: ControllerNode(
                 context=c, parameter_overrides=ma + [P('method', value='adaptive_fuzzy')])),
             ('recorder', lambda c: RecorderNode(context=c, parameter_overrides=[
