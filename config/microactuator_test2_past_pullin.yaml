@@ -6,11 +6,7 @@ mems_run:
 plant:
   ros__parameters:
     duration: 90.0
-estimator:
+/**:
   ros__parameters:
-    reference:
-      levels: [0.2, 0.5, 0.7]
-controller:
-  ros__parameters:
-    reference:
+    staircase:
       levels: [0.2, 0.5, 0.7]

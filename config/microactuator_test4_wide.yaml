@@ -6,11 +6,7 @@ mems_run:
 plant:
   ros__parameters:
     duration: 120.0
-estimator:
+/**:
   ros__parameters:
-    reference:
-      levels: [0.3, 0.6, 0.4, 0.8]
-controller:
-  ros__parameters:
-    reference:
+    staircase:
       levels: [0.3, 0.6, 0.4, 0.8]

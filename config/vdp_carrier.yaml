@@ -3,12 +3,6 @@
 mems_run:
   ros__parameters:
     base: vdp_duffing.yaml
-plant:
-  ros__parameters:
-    input_mode: carrier
-estimator:
-  ros__parameters:
-    input_mode: carrier
-controller:
+/**:
   ros__parameters:
     input_mode: carrier

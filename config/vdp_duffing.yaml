@@ -2,16 +2,12 @@
 # H-infinity Kalman filter. Voltage input mode, x1_d = 0.8 sin(0.5 tau), 40 time units.
 # ros2 run mems_control mems_plant --ros-args --params-file vdp_duffing.yaml  (and likewise
 # mems_estimator, mems_controller); `mems run vdp_duffing` runs all three in one process.
+# The model and its parameters are shared by the three nodes: `/**` (last, so that a
+# `-p name:=value` on the command line, which rcl files under `/**`, still overrides this
+# file) gives them to every node in any namespace (-r __ns:=/dev1); they are not repeated in
+# a node's section, which could not override them.
 plant:
   ros__parameters:
-    model: vdp_duffing
-    input_mode: voltage
-    gamma1: 0.5
-    gamma2: 0.3
-    Omega: 1.1
-    k: 0.8
-    delta: 0.8
-    nu: 1.0
     dt: 0.01
     substeps: 10
     measured: [x1, x3]
@@ -24,14 +20,6 @@ plant:
     duration: 40.0
 estimator:
   ros__parameters:
-    model: vdp_duffing
-    input_mode: voltage
-    gamma1: 0.5
-    gamma2: 0.3
-    Omega: 1.1
-    k: 0.8
-    delta: 0.8
-    nu: 1.0
     method: hinf_kf
     dt: 0.01
     substeps: 10
@@ -44,14 +32,6 @@ estimator:
     theta: 0.01
 controller:
   ros__parameters:
-    model: vdp_duffing
-    input_mode: voltage
-    gamma1: 0.5
-    gamma2: 0.3
-    Omega: 1.1
-    k: 0.8
-    delta: 0.8
-    nu: 1.0
     method: hinf
     Q: [1.0, 1.0, 1.0, 1.0]
     r: 0.01
@@ -64,3 +44,13 @@ controller:
       amplitudes: [0.8]
       frequencies: [0.5]
       phases: [0.0]
+/**:
+  ros__parameters:
+    model: vdp_duffing
+    input_mode: voltage
+    gamma1: 0.5
+    gamma2: 0.3
+    Omega: 1.1
+    k: 0.8
+    delta: 0.8
+    nu: 1.0

@@ -1,10 +1,10 @@
 #!/usr/bin/env python3
-"""Acceptance grid of the microactuator loop (issue #4), ROS-free, fixed seed, lockstep order.
+"""Acceptance grid of the microactuator loop, ROS-free, fixed seed, lockstep order.
 
     python scripts/actuator_grid.py [--step-time 30] [--levels 0.2 0.5 0.7] [--jobs 2]
                                     [--json FILE] [--no-re-small] [--scenarios]
 
-Runs ζ ∈ {0.1, 1, 3} × r_e ∈ {1, 3} with `mems_control.loop.actuator_loop.DEFAULTS` (one
+Runs ζ ∈ {0.1, 1, 3} × r_e ∈ {1, 3} with `mems_control.config.actuator_cases.DEFAULTS` (one
 configuration for all six cases), then r_e = 0.1 with `RE_SMALL_CONFIG`, and prints per case
 the steady RMS error per step (second half of each step), relative overshoot, max |u|, RMS
 estimation error of v (whole run, and over the steps' second halves), of q (second halves;
@@ -20,7 +20,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
 
-from mems_control.loop.actuator_loop import RE_SMALL_CONFIG, SCENARIOS, run_case  # noqa: E402
+from mems_control.config.actuator_cases import RE_SMALL_CONFIG, SCENARIOS, run_case  # noqa: E402
 
 LIMITS = {1.0: 2e-3, 3.0: 1.5e-2}
 

@@ -1,5 +1,4 @@
-"""The controller's parameter schema per method and the controller built from its values.
-"""
+"""The controller's parameter schema per method and the controller built from its values."""
 from mems_control.config import actuator_methods
 from mems_control.config.models import loop_io_specs, model_from_values, model_param_specs
 from mems_control.config.schema import ConfigError, Param
@@ -83,8 +82,10 @@ def reference_from_values(v):
 
 
 def controller_from_values(model_name, v):
-    """The controller of a full set of controller parameter values (ValueError if invalid):
-    what the node builds at start-up, and `mems run --offline`."""
+    """Return the controller of a full set of controller values (ValueError if invalid).
+
+    The node builds it so at start-up, and so does `mems run --offline`.
+    """
     if v['method'] == 'adaptive_fuzzy':
         return actuator_methods.build_controller(v)
     model = model_from_values(model_name, v)
@@ -97,9 +98,14 @@ def controller_from_values(model_name, v):
 DEFAULT_METHOD = 'hinf'
 
 
+def methods(model_name):
+    """Return the control laws for `model_name`: hinf or lqr; the microactuator adaptive_fuzzy."""
+    return ('adaptive_fuzzy',) if model_name == 'microactuator' else METHODS
+
+
 def check_method(model_name, method):
-    """`method` if it is a control law for `model_name`, else ConfigError."""
-    if (method == 'adaptive_fuzzy') != (model_name == 'microactuator'):
+    """Return `method` if it is a control law for `model_name`, else raise ConfigError."""
+    if method not in methods(model_name):
         raise ConfigError(f'controller method {method!r} does not apply to model '
                           f'{model_name!r}: the coupled MEMS takes hinf or lqr, the '
                           'microactuator adaptive_fuzzy')
@@ -107,6 +113,6 @@ def check_method(model_name, method):
 
 
 def controller_specs(model_name, method):
-    """The parameter specs of the controller for `method`."""
+    """Return the parameter specs of the controller for `method`."""
     return adaptive_fuzzy_params(model_name) if method == 'adaptive_fuzzy' else (
         controller_params(model_name))

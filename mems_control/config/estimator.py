@@ -1,8 +1,11 @@
 """The estimator's parameter schema per method and the estimator built from its values.
+
+Weights and covariances are lists of n diagonal or n² row-major entries, shaped and checked
+by the filters' `numerics.weights.weight_matrix`.
 """
 from mems_control.config import actuator_methods
 from mems_control.config.models import loop_io_specs, model_from_values, model_param_specs
-from mems_control.config.schema import ConfigError, Param, diag_or_full
+from mems_control.config.schema import ConfigError, Param
 from mems_control.numerics.estimators import ESTIMATORS, make_estimator
 from mems_sim.models import MODELS
 
@@ -59,24 +62,30 @@ def estimator_params(model_name, method='hinf_kf'):
 DEFAULT_METHOD = 'hinf_kf'
 
 
+def methods(model_name):
+    """Return the estimation methods for `model_name` (the flatness observer: microactuator)."""
+    return tuple(m for m in ESTIMATORS
+                 if m in FILTERS or model_name == 'microactuator')
+
+
 def check_method(model_name, method):
-    """`method` if it is an estimator for `model_name`, else ConfigError."""
+    """Return `method` if it is an estimator for `model_name`, else raise ConfigError."""
     if method not in ESTIMATORS:
         raise ConfigError(f'unknown estimator method {method!r}: expected one of '
                           f'{sorted(ESTIMATORS)}')
-    if method == 'flatness_observer' and model_name != 'microactuator':
-        raise ConfigError('method flatness_observer is for the microactuator model')
+    if method not in methods(model_name):
+        raise ConfigError(f'method {method} is for the microactuator model')
     return method
 
 
 def estimator_from_values(model_name, v):
-    """The estimator of a full set of estimator parameter values (ValueError if invalid):
-    what the node builds at start-up, and `mems run --offline`."""
+    """Return the estimator of a full set of estimator values (ValueError if invalid).
+
+    The node builds it so at start-up, and so does `mems run --offline`.
+    """
     if v['method'] not in FILTERS:
         return actuator_methods.build_observer(v)
     model = model_from_values(model_name, v)
-    n, m = model.n, len(v['measured'])
     return make_estimator(
-        v['method'], model, tuple(v['measured']), v['dt'], Q=diag_or_full('Q', v['Q'], n),
-        R=diag_or_full('R', v['R'], m), W=diag_or_full('W', v['W'], n), theta=v['theta'],
-        P0=diag_or_full('P0', v['P0'], n), x0=v['initial_estimate'], substeps=v['substeps'])
+        v['method'], model, tuple(v['measured']), v['dt'], Q=v['Q'], R=v['R'], W=v['W'],
+        theta=v['theta'], P0=v['P0'], x0=v['initial_estimate'], substeps=v['substeps'])

@@ -4,19 +4,30 @@ A scenario is a ROS parameter file. One may name a base file in an extra section
 ``mems_run: {ros__parameters: {base: other.yaml}}`` (a node name no node has, so ROS ignores
 it): `mems run` merges the scenario over its base; with `ros2 run` pass both files,
 base first, as two `--params-file` arguments.
+
+Sections are matched to a node as rcl matches them: a key is a node name (``plant``,
+``/dev1/plant``) or a pattern where ``/*`` is one namespace token and ``/**`` any number
+(``/**`` for every node, ``/**/plant`` for a plant in any namespace); the sections that match
+apply in the order of the file, a later one over an earlier one (`node_parameters`). rcl files
+a command-line ``-p name:=value`` under ``/**`` too, so a scenario's ``/**`` section comes last
+(where ``-p`` still wins) and holds only names no node section repeats; `set_parameter` gives
+one node a value whatever the order.
 """
 import copy
 import os
+import re
 import sys
 
 import yaml
+
+from mems_control.config.schema import flatten
 
 PACKAGE = 'mems_control'
 RUN_SECTION = 'mems_run'
 
 
 def load_params_file(path):
-    """A ROS parameter YAML as a dict {node: {'ros__parameters': {...}}}; ValueError if not."""
+    """Read a ROS parameter YAML as {node: {'ros__parameters': {...}}}; ValueError if not."""
     try:
         with open(path, encoding='utf-8') as fh:
             data = yaml.safe_load(fh)
@@ -37,7 +48,7 @@ def load_params_file(path):
 
 
 def config_dir():
-    """The installed share/mems_control/config, or the source tree's config/."""
+    """Return the installed share/mems_control/config, or the source tree's config/."""
     candidates = []
     try:
         from ament_index_python.packages import get_package_share_directory
@@ -59,11 +70,11 @@ def scenario_names():
 
 
 def resolve_scenario(name_or_path):
-    """A path to a scenario YAML from a name in config/ or a path."""
+    """Return the path of a scenario YAML from a name in config/ or a path."""
     if os.path.isfile(name_or_path):
         return os.path.abspath(name_or_path)
-    path = os.path.join(config_dir(), name_or_path + ('' if name_or_path.endswith('.yaml')
-                                                       else '.yaml'))
+    suffix = '' if name_or_path.endswith('.yaml') else '.yaml'
+    path = os.path.join(config_dir(), name_or_path + suffix)
     if os.path.isfile(path):
         return path
     raise ValueError(f'no scenario {name_or_path!r}: not a file, and not one of '
@@ -71,7 +82,7 @@ def resolve_scenario(name_or_path):
 
 
 def merge(base, over):
-    """Deep merge of parameter dicts; `over` wins."""
+    """Return the deep merge of parameter dicts; `over` wins."""
     out = copy.deepcopy(base)
     for key, value in over.items():
         if isinstance(value, dict) and isinstance(out.get(key), dict):
@@ -82,7 +93,7 @@ def merge(base, over):
 
 
 def load_scenario(name_or_path, _seen=()):
-    """The merged parameter dict of a scenario (its base chain applied), without mems_run."""
+    """Return the merged parameter dict of a scenario (base chain applied), without mems_run."""
     path = resolve_scenario(name_or_path)
     if path in _seen:
         raise ValueError(f'scenario base chain loops at {path}')
@@ -93,3 +104,66 @@ def load_scenario(name_or_path, _seen=()):
         base_path = base if os.path.isabs(base) else os.path.join(os.path.dirname(path), base)
         data = merge(load_scenario(base_path, _seen + (path,)), data)
     return data
+
+
+def _node_pattern(key):
+    r"""Return the regular expression of a section key, as rcl builds it.
+
+    '/*' becomes one namespace token '(/\w+)', so '/**' becomes '(/\w+)*'.
+    """
+    name = key if key.startswith('/') else '/' + key
+    parts = [re.escape(part).replace(r'\*', '*') for part in name.split('/*')]
+    return re.compile(r'(/\w+)'.join(parts))
+
+
+def matching_sections(params, node, namespace='/'):
+    """Return [(key, ros__parameters)] of the sections rcl applies to `namespace`/`node`.
+
+    They come in the order rcl applies them.
+    """
+    fqn = namespace.rstrip('/') + '/' + node
+    return [(key, section['ros__parameters']) for key, section in params.items()
+            if _node_pattern(key).fullmatch(fqn)]
+
+
+def node_section(params, node, namespace='/'):
+    """Return the nested ros__parameters mapping rcl gives node `namespace`/`node`.
+
+    The matching sections are merged in order, a later one over an earlier one.
+    """
+    out = {}
+    for _, section in matching_sections(params, node, namespace):
+        out = merge(out, section)
+    return out
+
+
+def node_parameters(params, node, namespace='/'):
+    """Return ({dotted name: value}, own names) of node `namespace`/`node`, as rcl reads them.
+
+    Own names are those given in a section that names the node (``plant``, ``/dev1/plant``,
+    ``/**/plant``); a name given only in a wildcard section (``/**``, ``/dev1/*``) is not
+    the node's to refuse if it does not declare it.
+    """
+    own = set()
+    for key, section in matching_sections(params, node, namespace):
+        if not key.rsplit('/', 1)[-1].startswith('*'):
+            own.update(flatten(section))
+    return flatten(node_section(params, node, namespace)), own
+
+
+def set_parameter(params, node, name, value):
+    """Give node `node` parameter `name` (dotted) = `value` in `params`, as rcl will read it.
+
+    The value goes into the node's own section, which moves after a wildcard section that
+    gives the same name (a later section wins).
+    """
+    section = params[node]['ros__parameters']
+    *path, leaf = name.split('.')
+    for part in path:
+        section = section.setdefault(part, {})
+    section[leaf] = value
+    keys = list(params)
+    later = keys[keys.index(node) + 1:]
+    if any(name in flatten(params[key]['ros__parameters']) for key in later
+           if _node_pattern(key).fullmatch('/' + node)):
+        params[node] = params.pop(node)

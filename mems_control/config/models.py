@@ -1,5 +1,4 @@
-"""Parameters every loop node shares: the device model, its physical parameters, loop QoS.
-"""
+"""Parameters every loop node shares: the device model, its physical parameters, loop QoS."""
 import dataclasses
 
 from mems_control.config.schema import Param
@@ -7,7 +6,7 @@ from mems_sim.models import MODELS, make_model
 
 
 def model_param_specs(model_name, with_physics=True):
-    """Specs of `model`, `input_mode` and (optionally) the model's own parameters."""
+    """Return the specs of `model`, `input_mode` and (optionally) the model's parameters."""
     defaults = MODELS[model_name]().params
     specs = [
         Param('model', model_name, 'Device model.', 'str', choices=tuple(MODELS), read_only=True),
@@ -23,7 +22,7 @@ def model_param_specs(model_name, with_physics=True):
 
 
 def loop_io_specs():
-    """QoS and diagnostics parameters every loop node has."""
+    """Return the QoS and diagnostics parameters every loop node has."""
     return [
         Param('reliable', True, 'Reliable QoS on the loop topics (else best effort).', 'bool',
               read_only=True),
@@ -35,7 +34,7 @@ def loop_io_specs():
 
 
 def model_from_values(model_name, values):
-    """The model built from a candidate parameter dict (ValueError when invalid)."""
+    """Return the model built from a candidate parameter dict (ValueError when invalid)."""
     fields = [f.name for f in dataclasses.fields(MODELS[model_name]().params)]
     return make_model(model_name, {k: values[k] for k in fields if k in values},
                       input_mode=values.get('input_mode', 'voltage'))

@@ -1,23 +1,34 @@
-"""The plant's parameter schema and the simulator built from its values.
-"""
+"""The plant's parameter schema and the simulator built from its values."""
 from mems_control.config.models import loop_io_specs, model_from_values, model_param_specs
 from mems_control.config.schema import Param
 from mems_sim.models import MODELS
 from mems_sim.simulator import PlantSimulator
 
 
+# The sampling of each device: its initial state, period Ts and RK4 sub-steps, and the
+# realtime rate 1/Ts (the microactuator's electrical and mechanical time scales need Ts = 1e-3).
+DEVICE_SAMPLING = {
+    'vdp_duffing': {'initial_state': [1.0, 0.0, 0.5, 0.0], 'dt': 0.01, 'substeps': 10,
+                    'rate': 100.0},
+    'microactuator': {'initial_state': [0.0, 0.0, 0.0], 'dt': 1e-3, 'substeps': 2,
+                      'rate': 1000.0},
+}
+
+
 def plant_params(model_name):
-    """Parameter specs of the plant for `model_name` (its model parameters included)."""
+    """Return the plant's parameter specs for `model_name` (its model parameters included)."""
     cls = MODELS[model_name]
-    x0 = {'vdp_duffing': [1.0, 0.0, 0.5, 0.0], 'microactuator': [0.0, 0.0, 0.0]}[model_name]
+    s = DEVICE_SAMPLING[model_name]
     return [
         *model_param_specs(model_name),
-        Param('dt', 0.01, 'Sampling period Ts (normalized time).', lo=0.0, lo_open=True,
+        Param('dt', s['dt'], 'Sampling period Ts (normalized time).', lo=0.0, lo_open=True,
               hi=10.0),
-        Param('substeps', 10, 'RK4 sub-steps per sampling period.', 'int', lo=1, hi=100000),
+        Param('substeps', s['substeps'], 'RK4 sub-steps per sampling period.', 'int', lo=1,
+              hi=100000),
         Param('measured', list(cls.default_measured), 'Measured state variables.', 'str_list',
               read_only=True),
-        Param('initial_state', x0, 'Initial state.', 'float_list', read_only=True),
+        Param('initial_state', s['initial_state'], 'Initial state.', 'float_list',
+              read_only=True),
         Param('sigma_w', 0.0, 'Std of the process disturbance force (held per period).', lo=0.0),
         Param('sigma_v', 0.0, 'Std of the measurement noise.', lo=0.0),
         Param('dropout', 0.0, 'Probability that a measurement is lost.', lo=0.0, hi=0.99),
@@ -27,7 +38,7 @@ def plant_params(model_name):
               hi=2 ** 31 - 1, read_only=True),
         Param('mode', 'lockstep', 'Timing mode.', 'str', choices=('lockstep', 'realtime'),
               read_only=True),
-        Param('rate', 100.0, 'Wall-clock sample rate in realtime mode (Hz).', lo=0.0,
+        Param('rate', s['rate'], 'Wall-clock sample rate in realtime mode (Hz).', lo=0.0,
               lo_open=True, hi=20000.0, read_only=True),
         Param('duration', 0.0, 'Simulated time to run (0: unlimited).', lo=0.0),
         Param('lockstep_timeout', 1.0, 'Lockstep: wall seconds to wait for a command.',
@@ -46,7 +57,7 @@ def plant_params(model_name):
 
 
 def plant_model(model_name, v):
-    """The model of a candidate set of plant values, its disturbance_bias checked."""
+    """Return the model of a candidate set of plant values, its disturbance_bias checked."""
     model = model_from_values(model_name, v)
     if len(v['disturbance_bias']) != model.n:
         raise ValueError(f'disturbance_bias needs {model.n} values, got '
@@ -55,8 +66,10 @@ def plant_model(model_name, v):
 
 
 def simulator_from_values(model_name, v):
-    """The `PlantSimulator` of a full set of plant parameter values (ValueError if invalid):
-    what the node builds at start-up, and `mems run --offline`."""
+    """Return the `PlantSimulator` of a full set of plant values (ValueError if invalid).
+
+    The node builds it so at start-up, and so does `mems run --offline`.
+    """
     model = plant_model(model_name, v)
     return PlantSimulator(model, v['initial_state'], v['dt'], v['substeps'], v['measured'],
                           v['sigma_w'], v['sigma_v'], v['dropout'], v['seed'],

@@ -9,7 +9,7 @@ import dataclasses
 import math
 from typing import Any, Optional, Sequence
 
-import numpy as np
+from mems_control.numerics.weights import weight_matrix
 
 
 class ConfigError(Exception):
@@ -31,7 +31,7 @@ class Param:
     read_only: bool = False
 
     def coerce(self, value):
-        """The value in this parameter's kind, or ValueError with a reason."""
+        """Return the value in this parameter's kind, or raise ValueError with a reason."""
         name = self.name
         if self.kind == 'float':
             v = _number(name, value)
@@ -83,29 +83,40 @@ def _number(name, value):
     return v
 
 
-def refuse_unknown(known, given, where):
-    """ConfigError naming the parameters of `given` that node `where` does not declare
-    (rclpy's own `use_sim_time` aside)."""
-    unknown = sorted(k for k in given if k not in known and k != 'use_sim_time')
+def refuse_unknown(known, given, where, shared=()):
+    """Raise ConfigError naming the parameters of `given` that node `where` does not declare.
+
+    rclpy's own `use_sim_time` aside, and the names in `shared`: the other nodes'
+    parameters, which a ``/**`` section gives every node.
+    """
+    unknown = sorted(k for k in given if k not in known and k not in shared
+                     and k != 'use_sim_time')
     if unknown:
         raise ConfigError(f'unknown parameter(s) for node {where!r}: {", ".join(unknown)}; '
                           f'known: {", ".join(sorted(known))}')
 
 
-def resolve_values(specs, given, where):
-    """The values a node declares, without a node: each spec's value in `given` (a
-    parameter-file section, nested mappings as dotted names) or its default, checked by
-    `Param.coerce`; ConfigError for unknown names or invalid values, as `ParameterSet`."""
+def flatten(section, prefix=''):
+    """Return a parameter-file section (nested mappings) as {dotted name: value}."""
     flat = {}
+    for key, value in (section or {}).items():
+        if isinstance(value, dict):
+            flat.update(flatten(value, f'{prefix}{key}.'))
+        else:
+            flat[f'{prefix}{key}'] = value
+    return flat
 
-    def walk(section, prefix):
-        for key, value in section.items():
-            if isinstance(value, dict):
-                walk(value, f'{prefix}{key}.')
-            else:
-                flat[f'{prefix}{key}'] = value
-    walk(given or {}, '')
-    refuse_unknown({p.name for p in specs}, flat, where)
+
+def resolve_values(specs, given, where, own=None):
+    """Return the values a node declares, without a node.
+
+    Each spec's value in `given` (a parameter-file section, nested mappings as dotted names)
+    or its default, checked by `Param.coerce`; ConfigError for invalid values and for
+    unknown names among `own` (the names given in the node's own sections; default: all of
+    `given`), as `ros.parameters.ParameterSet` refuses them.
+    """
+    flat = flatten(given)
+    refuse_unknown({p.name for p in specs}, flat if own is None else own, where)
     try:
         return {p.name: p.coerce(flat.get(p.name, p.default)) for p in specs}
     except ValueError as exc:
@@ -113,11 +124,9 @@ def resolve_values(specs, given, where):
 
 
 def diag_or_full(name, values, n):
-    """A float_list parameter as an n×n matrix: n values are its diagonal, n² values the
-    matrix row by row; ValueError with the reason otherwise."""
-    a = np.asarray(values, dtype=float).ravel()
-    if a.size == n:
-        return np.diag(a)
-    if a.size == n * n:
-        return a.reshape(n, n)
-    raise ValueError(f'{name} needs {n} diagonal or {n * n} entries, got {a.size}')
+    """Return a float_list parameter (n diagonal or n² row-major entries) as an n×n matrix.
+
+    The matrix is the symmetric positive definite one of `numerics.weights.weight_matrix`,
+    the one weight check.
+    """
+    return weight_matrix(name, values, n)

@@ -17,8 +17,8 @@ controller's) produce bit-identical references at the same time stamps.
 Switch-time convention: a switch at T is taken as having happened for every t ≥ T − 1e-9 (so
 t = k·dt that lands a rounding error below T still sees the new level).
 
-No ROS: the node layer builds `Staircase.uniform(levels, step_time)` from parameters such as
-`reference.levels: [0.2, 0.5, 0.7]`, `reference.step_time: 30.0`, `reference.bandwidth`.
+No ROS: the config layer builds it from parameters such as `staircase.levels: [0.2, 0.5, 0.7]`,
+`staircase.step_time: 30.0`, `staircase.bandwidth` (`reference_from_params`).
 """
 import bisect
 import math
@@ -192,7 +192,7 @@ class ReferenceFilter:
 
 
 def reference_from_params(levels, step_time, bandwidth=1.0, y0=0.0, t0=0.0):
-    """The node layer's constructor: `reference.levels`, `reference.step_time`,
-    `reference.bandwidth`, `reference.y0` → a fresh ReferenceFilter."""
+    """The config layer's constructor: `staircase.levels`, `staircase.step_time`,
+    `staircase.bandwidth`, `staircase.y0` → a fresh ReferenceFilter."""
     return ReferenceFilter(Staircase.uniform(levels, step_time, t0=t0), bandwidth=bandwidth,
                            y0=y0)

@@ -1,8 +1,8 @@
 """Weight and covariance matrices: one shape and definiteness check for every one of them.
 
 The H∞ controller's Q (6.111), the H∞ KF's Q, R, W, P0 (6.124–6.125), the EKF's Q, R and the
-adaptive controller's Q1, Q2 (6.58–6.59) all pass through `weight_matrix`. No rclpy here
-(`params.diag_or_full` is the nodes' conversion of a parameter list).
+adaptive controller's Q1, Q2 (6.58–6.59) all pass through `weight_matrix`; so do the
+parameter lists of the config layer (`config.schema.diag_or_full`).
 """
 import numpy as np
 

@@ -21,6 +21,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 SetParametersResult)
 from rclpy.exceptions import ParameterException
 
+from mems_control.config.factories import loop_parameter_names
 from mems_control.config.schema import ConfigError, Param, refuse_unknown
 
 
@@ -59,7 +60,7 @@ class ParameterSet:
         self._attempts = self._accepted = 0
         given = {name: prm for name, prm in node.get_parameters_by_prefix('').items()
                  if name not in RCLPY_PARAMETERS}
-        refuse_unknown(self.specs, given, node.get_name())
+        refuse_unknown(self.specs, given, node.get_name(), shared=loop_parameter_names())
         for name in given.keys() - self.specs.keys():     # another node's, from a /** section
             node.undeclare_parameter(name)
         values = {}

@@ -18,6 +18,7 @@ from typing import NamedTuple
 import numpy as np
 import yaml
 
+from mems_control.config.files import node_parameters
 from mems_control.loop.metrics import run_metrics
 
 NS_PER_S = 1_000_000_000
@@ -102,8 +103,8 @@ class RunData:
 
     def param(self, node, name, default=None):
         try:
-            return self.params[node]['ros__parameters'][name]
-        except (TypeError, KeyError):
+            return node_parameters(self.params, node)[0].get(name, default)
+        except (AttributeError, TypeError, KeyError):
             return default
 
 

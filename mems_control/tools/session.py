@@ -16,7 +16,7 @@ import time
 
 import yaml
 
-from mems_control.config.files import load_scenario
+from mems_control.config.files import load_scenario, set_parameter
 from mems_control.loop.metrics import json_values, run_metrics
 
 NODES = ('plant', 'estimator', 'controller')
@@ -38,11 +38,7 @@ def apply_overrides(params, assignments):
         for nd in targets:
             if nd not in params:
                 raise ValueError(f'--set {item!r}: no node section {nd!r}')
-            section = params[nd]['ros__parameters']
-            *path, leaf = name.split('.')
-            for part in path:
-                section = section.setdefault(part, {})
-            section[leaf] = value
+            set_parameter(params, nd, name, value)
 
 
 def prepare_params(scenario, duration=None, realtime=False, overrides=()):

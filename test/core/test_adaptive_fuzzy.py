@@ -1,4 +1,4 @@
-"""Issue #4: flat-coordinate observer and adaptive neurofuzzy controller of the microactuator.
+"""Flat-coordinate observer and adaptive neurofuzzy controller of the microactuator.
 
 Unit tests of the numerical core (fuzzy basis, projection, P1/P2, observer convergence,
 reference filter, bad inputs) and short closed-loop runs of the acceptance grid
@@ -13,15 +13,17 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pytest
 
-from mems_control.loop.actuator_loop import (DEFAULTS, RE_SMALL_CONFIG, build_estimator_controller,
-                                        merged_config, run_case)
+from mems_control.config.actuator_cases import (DEFAULTS, RE_SMALL_CONFIG,
+                                                build_estimator_controller, merged_config,
+                                                run_case)
+from mems_control.loop.actuator_loop import linearized_closed_loop
 from mems_control.numerics.controllers.adaptive_fuzzy import (AdaptiveFuzzyController, _solve_p2,
-                                                     care_residual, solve_p1)
+                                                              care_residual, solve_p1)
 from mems_control.numerics.controllers.fuzzy import (TSFuzzyBasis, clip_to_ball, project_ball,
-                                            projected_step)
+                                                     projected_step)
 from mems_control.numerics.estimators.flatness_observer import (A_CHAIN, B_CHAIN, C_CHAIN,
-                                                      ESTIMATE_NAMES, FlatnessObserver,
-                                                      feedback_gain, observer_gain)
+                                                                ESTIMATE_NAMES, FlatnessObserver,
+                                                                feedback_gain, observer_gain)
 from mems_control.numerics.reference_filter import ReferenceFilter, Staircase
 
 CTL = DEFAULTS['controller']
@@ -138,9 +140,12 @@ def test_reference_filter_exact_and_reproducible():
 
 # -- observer ------------------------------------------------------------------------------------
 def test_observer_error_converges_on_linear_chain():
-    """The plant is the flat chain itself driven by the observer's nominal input (held over
-    each sample period): the observation error then obeys ẽ' ≈ (A − K_oCᵀ)ẽ (poles at −10)
-    and must vanish; a settled reference makes the fixed point exact."""
+    """Observe the flat chain itself, driven by the observer's nominal input.
+
+    The input is held over each sample period: the observation error then obeys
+    ẽ' ≈ (A − K_oCᵀ)ẽ (poles at −10) and must vanish; a settled reference makes the fixed
+    point exact.
+    """
     dt = 1e-3
     ref = ReferenceFilter(Staircase.constant(0.3), 1.0, y0=0.3)
     obs = FlatnessObserver(ref, K, K_O, z0=[0.0, 0.0, 0.0])
@@ -293,16 +298,15 @@ def test_re_small_documented_config_no_contact(short_runs):
 
 
 def test_linearized_loop_stable_at_the_default_and_re_small_ghat():
-    from mems_control.loop.actuator_loop import linearized_closed_loop
     g0 = CTL['theta_g0']
     g_small = RE_SMALL_CONFIG['controller']['theta_g0']
     for zeta in (0.1, 1.0, 3.0):
         for x in (0.05, 0.2, 0.35, 0.5, 0.7, 0.9):
             for r_e in (1.0, 3.0):
-                assert linearized_closed_loop(zeta, r_e, x, g0).real.max() < -0.05
-            assert linearized_closed_loop(zeta, 0.1, x, g_small).real.max() < -0.05
+                assert linearized_closed_loop(zeta, r_e, x, g0, DEFAULTS).real.max() < -0.05
+            assert linearized_closed_loop(zeta, 0.1, x, g_small, DEFAULTS).real.max() < -0.05
     # r_e = 0.1 with the default ĝ0: loop gain g/ĝ ≈ 10–18, unstable (hence RE_SMALL_CONFIG)
-    assert linearized_closed_loop(1.0, 0.1, 0.5, g0).real.max() > 1.0
+    assert linearized_closed_loop(1.0, 0.1, 0.5, g0, DEFAULTS).real.max() > 1.0
 
 
 def test_default_config_is_shared_by_the_grid():

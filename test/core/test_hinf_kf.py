@@ -488,7 +488,7 @@ def test_one_weight_check_for_filters_and_controllers():
     adaptive controller's Q1/Q2 go through it too."""
     from mems_control.numerics.controllers.adaptive_fuzzy import AdaptiveFuzzyController
     from mems_control.numerics.controllers.hinf import HInfController
-    from mems_control.loop.actuator_loop import DEFAULTS, make_reference
+    from mems_control.config.actuator_cases import DEFAULTS, make_reference
     from mems_control.numerics.estimators.flatness_observer import feedback_gain, observer_gain
     from mems_control.numerics.setpoints import FlatSetpoint, Reference
     from mems_control.numerics.weights import weight_matrix

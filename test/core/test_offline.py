@@ -10,8 +10,9 @@ import sys
 import numpy as np
 import pytest
 
-from mems_control.tools.cli.run import prepare_params, run_closed_loop
-from mems_control.tools.offline import loop_objects, run_offline
+from mems_control.tools.session import prepare_params, run_closed_loop
+from mems_control.config.factories import loop_objects, loop_values
+from mems_control.tools.offline import run_offline
 from mems_control.config.schema import ConfigError
 
 ARRAYS = ('t', 'x', 'x_hat', 'x_d', 'u')
@@ -21,13 +22,12 @@ ARRAYS = ('t', 'x', 'x_hat', 'x_d', 'u')
     ('vdp_duffing', 5.0, ['plant.dropout=0.2', 'controller.slew_rate=40.0']),
     ('microactuator', 2.0, ['plant.dropout=0.2'])])
 def test_offline_run_equals_the_lockstep_run_through_the_topics(tmp_path, scenario, duration,
-                                                                 overrides):
+                                                                overrides):
     params = prepare_params(scenario, duration, overrides=overrides)
     ros, ros_data = run_closed_loop(params, str(tmp_path), quiet=True, timeout=300,
                                     record=False)
     off, off_data = run_offline(prepare_params(scenario, duration, overrides=overrides))
-    assert off['ticks'] == ros['ticks'] == round(duration / params['plant'][
-        'ros__parameters']['dt'])
+    assert off['ticks'] == ros['ticks'] == round(duration / loop_values(params)['plant']['dt'])
     for key in ARRAYS:
         np.testing.assert_allclose(off_data[key], ros_data[key], rtol=0, atol=1e-12,
                                    err_msg=key)

@@ -1,14 +1,16 @@
 """The microactuator through the nodes: flatness observer + adaptive neurofuzzy controller.
 
-The lockstep ROS run must equal the ROS-free loop of `mems_control.loop.actuator_loop` (same
-DEFAULTS, mirrored by config/microactuator.yaml); plate contact ends the run with
-`contact: true`, never a crash; the controller receives no ζ or r_e.
+The lockstep ROS run must equal the ROS-free loop of `mems_control.config.actuator_cases`
+(its DEFAULTS are config/microactuator.yaml resolved through the schema); plate contact ends
+the run with `contact: true`, never a crash; the controller receives no ζ or r_e.
 """
 import numpy as np
 import pytest
 
-from mems_control.loop import actuator_loop
-from mems_control.tools.cli.run import LoopSession, prepare_params, run_closed_loop
+from mems_control.config import actuator_cases
+from mems_control.config.factories import loop_values
+from mems_control.config.files import node_section
+from mems_control.tools.session import LoopSession, prepare_params, run_closed_loop
 from mems_control.config.controller import adaptive_fuzzy_params
 
 
@@ -18,18 +20,20 @@ def test_controller_declares_no_plant_physics():
 
 
 def test_yaml_mirrors_the_default_configuration():
-    params = prepare_params('microactuator')
-    p, e, c = (params[n]['ros__parameters'] for n in ('plant', 'estimator', 'controller'))
-    d = actuator_loop.DEFAULTS
+    """What the nodes declare from microactuator.yaml is the grid's configuration."""
+    v = loop_values(prepare_params('microactuator'))
+    p, e, c = (v[n] for n in ('plant', 'estimator', 'controller'))
+    d = actuator_cases.DEFAULTS
     assert p['dt'] == d['sim']['dt'] and p['substeps'] == d['sim']['substeps']
     assert p['sigma_v'] == d['sim']['sigma_v'] and p['seed'] == d['sim']['seed']
     for section in (e, c):
-        assert section['reference']['levels'] == d['reference']['levels']
-        assert section['reference']['step_time'] == d['reference']['step_time']
+        assert section['staircase.levels'] == d['staircase']['levels']
+        assert section['staircase.step_time'] == d['staircase']['step_time']
         assert section['K_poles'] == d['gains']['K_poles']
         assert section['Ko_poles'] == d['gains']['Ko_poles']
     for key in ('r', 'rho', 'gamma_f', 'gamma_g', 'theta_g0', 'g_min', 'u_max'):
         assert c[key] == d['controller'][key], key
+    assert p['dt'] == 1e-3 and p['substeps'] == 2       # the runs' sampling, as before
 
 
 def test_ros_lockstep_run_equals_the_ros_free_loop(tmp_path):
@@ -37,7 +41,7 @@ def test_ros_lockstep_run_equals_the_ros_free_loop(tmp_path):
     params = prepare_params('microactuator', duration=duration)
     metrics, data = run_closed_loop(params, str(tmp_path), quiet=True, timeout=300,
                                     record=False)
-    ref = actuator_loop.run_case(1.0, 1.0, duration=duration)
+    ref = actuator_cases.run_case(1.0, 1.0, duration=duration)
     out = ref['out']
     assert metrics['ticks'] == len(out['t']) == 4000
     np.testing.assert_allclose(data['x'], out['x'], rtol=0, atol=1e-12)
@@ -47,15 +51,18 @@ def test_ros_lockstep_run_equals_the_ros_free_loop(tmp_path):
 
 
 def test_ros_lockstep_run_with_dropouts_equals_the_ros_free_loop(tmp_path):
-    """Dropout 0.2: the flatness observer answers a lost sample with its prediction
-    (y = None) and the adaptive controller commands it, as `run_loop` does (1e-12)."""
+    """Lose samples (dropout 0.2): the run still equals `run_loop` to 1e-12.
+
+    The flatness observer answers a lost sample with its prediction (y = None) and the
+    adaptive controller commands it, as `run_loop` does.
+    """
     duration = 2.0
     params = prepare_params('microactuator', duration=duration,
                             overrides=['plant.dropout=0.2'])
     metrics, data = run_closed_loop(params, str(tmp_path), quiet=True, timeout=300,
                                     record=False)
-    out = actuator_loop.run_case(1.0, 1.0, duration=duration,
-                                 overrides={'sim': {'dropout': 0.2}})['out']
+    out = actuator_cases.run_case(1.0, 1.0, duration=duration,
+                                  overrides={'sim': {'dropout': 0.2}})['out']
     assert metrics['ticks'] == len(out['t']) == 2000
     assert metrics['command_misses'] == 0 and metrics['rejected_inputs'] == 0
     np.testing.assert_allclose(data['x'], out['x'], rtol=0, atol=1e-12)
@@ -94,11 +101,11 @@ def test_runtime_reference_change_is_validated(tmp_path):
 
 
 def test_scenario_overlays_mirror_the_core_scenarios():
-    from mems_control.loop.actuator_loop import RE_SMALL_CONFIG, SCENARIOS
+    from mems_control.config.actuator_cases import RE_SMALL_CONFIG, SCENARIOS
     for name, levels in SCENARIOS.items():
         params = prepare_params(f'microactuator_{name}')
         for node in ('estimator', 'controller'):
-            assert params[node]['ros__parameters']['reference']['levels'] == levels, name
+            assert node_section(params, node)['staircase']['levels'] == levels, name
         steps = params['plant']['ros__parameters']['duration'] / 30.0
         assert steps == len(levels), name
     re01 = prepare_params('microactuator_re01')

@@ -11,9 +11,9 @@ import time
 import numpy as np
 import pytest
 
-from mems_control.tools.cli.run import LoopSession, prepare_params, run_closed_loop
+from mems_control.tools.session import LoopSession, prepare_params, run_closed_loop
 from mems_control.loop.closed_loop import run_loop
-from mems_control.config.files import config_dir
+from mems_control.config.files import config_dir, node_section
 from mems_control.numerics.controllers.hinf import HInfController
 from mems_control.numerics.estimators import make_estimator
 from mems_control.loop.metrics import run_metrics
@@ -29,14 +29,14 @@ SCENARIOS = [f'vdp_setpoint{i}' for i in range(1, 7)]
 
 
 def flat_reference_values(section):
-    """controller section → 'reference.<field>' keys, as the node sees them."""
+    """Return a controller section's reference as 'reference.<field>' keys, as the node does."""
     return {f'reference.{k}': v for k, v in section['reference'].items()}
 
 
 def core_loop(scenario='vdp_duffing', overrides=(), duration=None):
-    """The same loop as `mems run`, without ROS: objects built from the scenario's YAML."""
+    """Run the same loop as `mems run` without ROS: objects built from the scenario's YAML."""
     params = prepare_params(scenario, duration, overrides=overrides)
-    p, e, c = (params[n]['ros__parameters'] for n in ('plant', 'estimator', 'controller'))
+    p, e, c = (node_section(params, n) for n in ('plant', 'estimator', 'controller'))
     model = make_model('vdp_duffing', {k: p[k] for k in MODEL_KEYS}, input_mode=p['input_mode'])
     sim = PlantSimulator(model, p['initial_state'], p['dt'], p['substeps'], p['measured'],
                          p['sigma_w'], p['sigma_v'], p.get('dropout', 0.0), p['seed'])
@@ -120,9 +120,12 @@ def test_ros_lockstep_run_meets_acceptance_and_equals_the_core_loop(tmp_path):
 
 
 def test_ros_lockstep_run_with_dropouts_equals_the_core_loop(tmp_path):
-    """Dropout 0.2 (seed 1): in lockstep the plant waits for every sample, the estimator
-    answers a lost one with its prediction (y = None) and the controller commands it, as
-    `run_loop` does: the same trajectory to 1e-12, no lockstep miss, no rejected input."""
+    """Lose samples (dropout 0.2, seed 1): the same trajectory as `run_loop` to 1e-12.
+
+    In lockstep the plant waits for every sample, the estimator answers a lost one with its
+    prediction (y = None) and the controller commands it, as `run_loop` does: no lockstep
+    miss, no rejected input.
+    """
     overrides = ['plant.dropout=0.2']
     params = prepare_params('vdp_duffing', duration=10.0, overrides=overrides)
     metrics, data = run_closed_loop(params, str(tmp_path), quiet=True, timeout=600,

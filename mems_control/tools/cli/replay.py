@@ -30,7 +30,7 @@ REPLAY_NAMESPACE = '/_mems_replay'
 
 def estimator_section(run, params_file=None):
     """(estimator ros__parameters dict, where it came from) for replaying `run`."""
-    from mems_control.config.files import config_dir, load_scenario
+    from mems_control.config.files import config_dir, load_scenario, node_section
     from mems_sim.models import MODELS
     if params_file:
         params, source = load_scenario(params_file), params_file
@@ -46,10 +46,9 @@ def estimator_section(run, params_file=None):
         if not os.path.isfile(path):
             raise ValueError(f'no params.yaml beside the bag and no {path}: give --params FILE')
         params, source = load_scenario(path), path
-    try:
-        section = dict(params['estimator']['ros__parameters'])
-    except (KeyError, TypeError):
-        raise ValueError(f'{source}: no estimator section') from None
+    if not isinstance(params, dict) or 'estimator' not in params:
+        raise ValueError(f'{source}: no estimator section')
+    section = node_section(params, 'estimator')      # its own section and `/**`
     return section, source
 
 

@@ -1,0 +1,83 @@
+"""The composition root of the loop: plant, estimator and controller from a merged scenario.
+
+Each node's values are resolved as the node declares them (`schema.resolve_values`): the
+sections rcl gives the node (`files.node_parameters`: its own section and the wildcard ones
+such as ``/**``) over the declared defaults, checked as the nodes check them. The objects are
+built by the same factories the nodes call at start-up (`*_from_values`), so the offline loop
+and a lockstep run through the topics compute the same thing.
+
+A node given a name it does not declare refuses it when the name comes from its own section;
+from a wildcard section it ignores it (the ``/**`` section of a scenario holds what several
+nodes share). A ROS node cannot tell where a value came from: it refuses names that are no
+loop node's parameter (`loop_parameter_names`).
+"""
+import functools
+
+from mems_control.config import controller as cn, estimator as en
+from mems_control.config.files import node_parameters
+from mems_control.config.plant import plant_params, simulator_from_values
+from mems_control.config.schema import ConfigError, resolve_values
+from mems_sim.models import MODELS
+
+LOOP_NODES = ('plant', 'estimator', 'controller')
+DEFAULT_MODEL = 'vdp_duffing'
+
+
+def node_specs(node, model_name, given):
+    """Return the parameter specs of loop node `node` for the model and `given` method."""
+    if node == 'plant':
+        return plant_params(model_name)
+    if node == 'estimator':
+        method = en.check_method(model_name, given.get('method', en.DEFAULT_METHOD))
+        return en.estimator_params(model_name, method)
+    method = cn.check_method(model_name, given.get('method', cn.DEFAULT_METHOD))
+    return cn.controller_specs(model_name, method)
+
+
+@functools.lru_cache(maxsize=None)
+def loop_parameter_names():
+    """Return every parameter name of a loop node, over all models and methods."""
+    names = set()
+    for model_name in MODELS:
+        names.update(p.name for p in plant_params(model_name))
+        for method in en.methods(model_name):
+            names.update(p.name for p in en.estimator_params(model_name, method))
+        for method in cn.methods(model_name):
+            names.update(p.name for p in cn.controller_specs(model_name, method))
+    return frozenset(names)
+
+
+def loop_values(params, namespace='/'):
+    """Return {node: values} of the three loop nodes in `namespace`.
+
+    The values are resolved from the merged parameter dict `params` as each node declares
+    them; ConfigError where the nodes refuse.
+    """
+    given = {node: node_parameters(params, node, namespace) for node in LOOP_NODES}
+    model_name = given['plant'][0].get('model', DEFAULT_MODEL)
+    if model_name not in MODELS:
+        raise ConfigError(f'unknown model {model_name!r}: expected one of {sorted(MODELS)}')
+    for node, (values, _) in given.items():      # as each node reads its `model`
+        if values.get('model', DEFAULT_MODEL) != model_name:
+            raise ConfigError(f'node {node!r} has model {values.get("model")!r}, the plant '
+                              f'{model_name!r}')
+    return {node: resolve_values(node_specs(node, model_name, values), values, node, own)
+            for node, (values, own) in given.items()}
+
+
+def loop_objects(params, namespace='/'):
+    """Return (PlantSimulator, estimator, controller, steps) of a merged parameter dict.
+
+    `params` holds the sections of `tools.session.prepare_params`; ConfigError or ValueError
+    if invalid.
+    """
+    v = loop_values(params, namespace)
+    model_name = v['plant']['model']
+    sim = simulator_from_values(model_name, v['plant'])
+    est = en.estimator_from_values(model_name, v['estimator'])
+    ctrl = cn.controller_from_values(model_name, v['controller'])
+    if hasattr(ctrl, 'attach'):       # the adaptive law reads the flat estimate in process
+        ctrl.attach(est)
+    if not v['plant']['duration'] > 0:
+        raise ValueError('an offline run needs a finite duration: set plant duration')
+    return sim, est, ctrl, int(round(v['plant']['duration'] / v['plant']['dt']))
