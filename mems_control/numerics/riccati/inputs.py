@@ -12,7 +12,8 @@ Q_RTOL = 1e-10
 def check_square(A) -> np.ndarray:
     """Return `A` as a square n x n float matrix, n >= 1."""
     A = np.asarray(A, dtype=float)
-    if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] < 1:
+    shape = A.shape
+    if len(shape) != 2 or shape[0] != shape[1] or shape[0] < 1:
         raise ValueError(f"A must be a square n x n matrix, got shape {A.shape}")
     return A
 
@@ -22,7 +23,8 @@ def as_columns(M, n: int, name: str, cols: str) -> np.ndarray:
     M = np.asarray(M, dtype=float)
     if M.ndim == 1:
         M = M.reshape(-1, 1)
-    if M.ndim != 2 or M.shape[0] != n or M.shape[1] < 1:
+    shape = M.shape
+    if len(shape) != 2 or shape[0] != n or shape[1] < 1:
         raise ValueError(f"{name} must be n x {cols} (or length-n 1-D) with n={n}, "
                          f"got shape {M.shape}")
     return M
