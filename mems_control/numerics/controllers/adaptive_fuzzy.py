@@ -165,7 +165,7 @@ class AdaptiveFuzzyController:
     attribute `last_setpoint` ([x_d, v_d, q_d]). See the module docstring for the law.
 
     `reference` is the controller's own ReferenceFilter; `K`, `K_o` must equal the observer's
-    (checked by `attach`). Defaults: `mems_control.loop.actuator_loop.DEFAULTS['controller']`.
+    (checked by `attach`). Node defaults: `mems_control.config.actuator_methods`.
     """
 
     def __init__(self, reference, K, K_o, r=0.1, rho=1.0, Q1=1.0, Q2=1.0,

@@ -11,7 +11,7 @@ with Gaussian memberships μ(z_i) = exp(−½((z_i − c)/σ)²). The output (6.
 
 With 3 sets per variable and the 3 flat variables (y, ẏ, ÿ) of the microactuator there are
 3³ = 27 rules. The chapter's Table 6.1 (centers and spreads) is not in the text: the centers and
-spreads are constructor parameters (see `mems_control.loop.actuator_loop.DEFAULTS`).
+spreads are constructor parameters (defaults: `mems_control.config.actuator_methods`).
 
 Numerics: the product of memberships is evaluated as a sum of exponents and normalized after
 subtracting the largest exponent (log-sum-exp), so an input far outside the grid gives the
