@@ -35,12 +35,11 @@ def integrate_period(model, t, x, u, dt, substeps, d=None, stop=None):
     """One control period of ẋ = model.rhs(t, x, u) (+ d, a constant force) with RK4.
 
     Same contract and result as `rk4_integrate` (bit for bit): returns (t, x, reason). Uses
-    the model's scalar fast path `model.rk4_period` when it has one (its kernel in
-    `mems_sim.models.rk4_kernels`: no numpy temporaries, ~15× faster for a 4-state model as
-    plain Python floats, ~100× numba-compiled) and `stop` is None or the model's own
-    `in_contact`; any sub-step event (non-finite state, contact) redoes the period on the
-    generic path, which reports it. `FAST_PATH = False` (module attribute) forces the generic
-    path, for comparisons.
+    the model's scalar fast path `model.rk4_period` when it has one (its RK4 kernel from
+    `mems_sim.models.equations`: no numpy temporaries, ~100× faster numba-compiled) and
+    `stop` is None or the model's own `in_contact`; any sub-step event (non-finite state,
+    contact) redoes the period on the generic path, which reports it. `FAST_PATH = False`
+    (module attribute) forces the generic path, for comparisons.
     """
     fast = getattr(model, 'rk4_period', None) if FAST_PATH else None
     if fast is not None:

@@ -1,4 +1,4 @@
-"""Optional numba compilation of the numeric kernels (issue #7), with the plain path kept.
+"""Optional numba compilation of the numeric kernels, with the plain path kept.
 
 `kernel(*signatures)` compiles a function ahead of its first call with
 ``numba.njit(signatures, cache=True, nogil=True)`` when numba imports and the environment variable
@@ -13,6 +13,7 @@ to False for the reference path (`reference_path()`). The callers read it at eac
 """
 import contextlib
 import os
+import types
 
 
 def _import_numba():
@@ -33,10 +34,11 @@ ENABLED = AVAILABLE
 
 
 def kernel(*signatures):
-    """Decorator: compile with numba for `signatures` (cached), or keep the function.
+    """Compile with numba for `signatures` (cached), or keep the function: a decorator.
 
     Without signatures the function is compiled where a compiled kernel first calls it (a
-    helper, cached with its caller)."""
+    helper, cached with its caller).
+    """
     def wrap(fn):
         if _numba is None:
             fn.py_func = fn
@@ -47,19 +49,45 @@ def kernel(*signatures):
     return wrap
 
 
+def compose(template, name, *signatures, **parts):
+    """Kernel `name`: the function `template` with its global names `parts` bound to kernels.
+
+    Compiled, it calls the compiled parts (numba inlines them); its `py_func` runs the
+    template on their plain functions, so the plain path stays plain. The parts must be
+    defined in the template's file: numba's cache checks that one file for changes.
+    """
+    source = template.__code__.co_filename
+    elsewhere = [k for k, part in parts.items() if part.py_func.__code__.co_filename != source]
+    if elsewhere:
+        raise ValueError(f'{name}: parts {elsewhere} are not defined in {source}')
+
+    def bind(functions):
+        fn = types.FunctionType(template.__code__, {**template.__globals__, **functions}, name)
+        fn.__qualname__, fn.__doc__ = name, template.__doc__    # the cache's file name
+        return fn
+
+    plain = bind({k: part.py_func for k, part in parts.items()})
+    if _numba is None:
+        plain.py_func = plain
+        return plain
+    compiled = _numba.njit(list(signatures), cache=True, nogil=True)(bind(parts))
+    compiled.py_func = plain
+    return compiled
+
+
 def version():
-    """numba's version string (AVAILABLE only)."""
+    """Return numba's version string (AVAILABLE only)."""
     return _numba.__version__
 
 
 def pick(compiled):
-    """The compiled kernel when `ENABLED`, else its plain Python function."""
+    """Return the compiled kernel when `ENABLED`, else its plain Python function."""
     return compiled if ENABLED else compiled.py_func
 
 
 @contextlib.contextmanager
 def reference_path(use_reference=True):
-    """Run the block on the plain (reference) path: ``with reference_path(): ...``."""
+    """Run the block of this context manager on the plain (reference) path."""
     global ENABLED
     keep = ENABLED
     ENABLED = AVAILABLE and not use_reference

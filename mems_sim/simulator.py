@@ -1,8 +1,7 @@
 """Plant simulator: a device model, RK4 between samples, disturbance and a sparse noisy sensor.
 
-Plain numpy, no ROS; `mems_control.ros.plant_node` wraps it. Sample k is taken at
-t_k = t_{k−1} + dt (integer nanoseconds, so stamps match exactly); dt may change between
-samples.
+Plain numpy, no ROS. Sample k is taken at t_k = t_{k−1} + dt (integer nanoseconds, so
+stamps match exactly); dt may change between samples.
 """
 import numpy as np
 
@@ -10,8 +9,11 @@ from mems_sim.integrate import NoiseModel, integrate_period
 
 
 def measured_indices(model, measured):
-    """(names, indices) of the measured states: `measured` (default: the model's own
-    subset) as distinct state names of `model`, or ValueError with the state names."""
+    """Return (names, indices) of the measured states.
+
+    `measured` (default: the model's own subset) must be distinct state names of `model`;
+    else ValueError, naming the states.
+    """
     names = tuple(model.state_names)
     measured = tuple(measured or getattr(model, 'default_measured', ()))
     unknown = [m for m in measured if m not in names]

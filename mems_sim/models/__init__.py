@@ -1,5 +1,7 @@
 """Device models: drift, input vector, analytic Jacobians and flatness maps.
 
+Each model's equations are written once in `equations`, its parameters in `params`.
+
 `make_model(name, params, **options)` builds a model by the name used in the YAML files.
 """
 from mems_sim.models.microactuator import Microactuator, MicroactuatorParams

@@ -1,7 +1,7 @@
-"""The numba-compiled kernels (issue #7) against their reference paths, seeded inputs.
+"""The numba-compiled kernels against their reference paths, seeded inputs.
 
 Tolerances, stated:
-* RK4 period kernels (`mems_sim.models.rk4_kernels`): bit-identical compiled vs plain Python.
+* RK4 period kernels (`mems_sim.models.equations`): bit-identical compiled vs plain Python.
 * `small_eig.eig_real` vs LAPACK dgeev: largest real part and largest |Re| within
   1e-12·max(1, ‖A‖_max·n).
 * Riccati (`riccati.kernels`): the assembled H3 bit-identical to the reference's S·v for one
@@ -42,42 +42,43 @@ def spd(rng, n, scale=1.0):
 
 # ----------------------------------------------------------------------------- RK4
 def test_vdp_duffing_rk4_kernel_bit_identical_to_plain_python():
-    from mems_sim.models.rk4_kernels import vdp_duffing_rk4 as k
+    from mems_sim.models.equations import vdp_duffing_rk4 as k
     rng = np.random.default_rng(11)
     overflow = 0
     for i in range(3000):
         x = rng.uniform(-3, 3, 4) * (1e40 if i % 97 == 0 else 1.0)
         d = rng.normal(0, 0.3, 4)
-        args = (float(rng.uniform(0, 50)), *x.tolist(), float(rng.uniform(-40, 40)),
-                float(rng.choice([0.01, 0.003, 0.2])), int(rng.integers(1, 12)), bool(i % 2),
-                *d.tolist(), -0.5, 1.21, float(rng.uniform(0.2, 1.5)), -0.3,
-                float(rng.uniform(0.1, 2.0)), bool(i % 3 == 0), 0.7)
+        c = (-0.5, 1.21, float(rng.uniform(0.2, 1.5)), -0.3, float(rng.uniform(0.1, 2.0)),
+             bool(i % 3 == 0), 0.7)
+        args = (float(rng.uniform(0, 50)), tuple(x.tolist()), float(rng.uniform(-40, 40)),
+                float(rng.choice([0.01, 0.003, 0.2])), int(rng.integers(1, 12)),
+                tuple(d.tolist()), bool(i % 2), c, False)
         try:
             ref = k.py_func(*args)
         except OverflowError:           # Python's float ** raises where the kernel gives inf
             overflow += 1
-            assert k(*args)[4] is False
+            assert k(*args)[1] is False
             continue
         got = k(*args)
-        assert got[4] == ref[4]
-        if ref[4]:
+        assert got[1] == ref[1]
+        if ref[1]:
             assert got == ref, (args, got, ref)       # floats compared exactly
     assert overflow > 0, 'the sample must include overflowing states'
 
 
 def test_microactuator_rk4_kernel_bit_identical_to_plain_python():
-    from mems_sim.models.rk4_kernels import microactuator_rk4 as k
+    from mems_sim.models.equations import microactuator_rk4 as k
     rng = np.random.default_rng(12)
     stopped = 0
     for i in range(3000):
-        args = (float(rng.uniform(0.2, 0.99)), float(rng.uniform(-1, 3)),
-                float(rng.uniform(0, 2.5)), float(rng.choice([0.01, 0.2])),
-                int(rng.integers(1, 12)), bool(i % 2), *rng.normal(0, 0.1, 3).tolist(),
-                float(-2.0 * rng.uniform(0, 3)), float(rng.uniform(0.1, 3)),
-                float(rng.uniform(0, 4)), bool(i % 3))
+        args = (float(rng.uniform(0, 10)), (float(rng.uniform(0.2, 0.99)),
+                float(rng.uniform(-1, 3)), float(rng.uniform(0, 2.5))), float(rng.uniform(0, 4)),
+                float(rng.choice([0.01, 0.2])), int(rng.integers(1, 12)),
+                tuple(rng.normal(0, 0.1, 3).tolist()), bool(i % 2),
+                (float(-2.0 * rng.uniform(0, 3)), float(rng.uniform(0.1, 3))), bool(i % 3))
         ref, got = k.py_func(*args), k(*args)
         assert got == ref, (args, got, ref)
-        stopped += not ref[3]
+        stopped += not ref[1]
     assert stopped > 10, 'the sample must include contact events'
 
 
@@ -197,7 +198,8 @@ def test_per_tick_solver_sequence_same_on_both_paths():
 # ----------------------------------------------------------------------------- H-inf KF
 def test_rk4_transition_and_covariance_update_match_numpy():
     from mems_control.numerics.estimators.hinf_kf import transition_matrix
-    from mems_control.numerics.estimators.hinf_kf_kernels import covariance_time_update, rk4_transition
+    from mems_control.numerics.estimators.hinf_kf_kernels import (covariance_time_update,
+                                                                  rk4_transition)
     rng = np.random.default_rng(17)
     for i in range(300):
         n = int(rng.integers(1, 7))
@@ -281,7 +283,7 @@ def test_closed_loop_on_both_paths_agrees_with_the_same_counters():
 
 
 def test_mems_numba_0_selects_the_plain_path():
-    code = ('import mems_sim.jit as j, mems_sim.models.rk4_kernels as k, sys; '
+    code = ('import mems_sim.jit as j, mems_sim.models.equations as k, sys; '
             'print(j.AVAILABLE, j.ENABLED, "numba" in sys.modules, '
             'k.vdp_duffing_rk4 is k.vdp_duffing_rk4.py_func)')
     env = dict(os.environ, MEMS_NUMBA='0', PYTHONPATH=ROOT)

@@ -1,4 +1,4 @@
-"""Fixed-step RK4, the noise model and PlantSimulator (DESIGN.md §2, §5). No ROS.
+"""Fixed-step RK4, the noise model and PlantSimulator. No ROS.
 
 Tolerances are stated next to each assert.
 """
@@ -19,9 +19,11 @@ from mems_sim.simulator import PlantSimulator
 
 @pytest.mark.parametrize('mode', ['voltage', 'carrier'])
 def test_rk4_order_four_on_vdp_duffing(mode):
-    """Global error at τ = 4 vs solve_ivp (DOP853, rtol 1e-12, atol 1e-14): halving h divides
-    it by ≈ 16, observed order log2(e_h / e_{h/2}) in [3.7, 4.3]. The carrier mode makes the
-    rhs time-dependent, which checks the t + h/2 stage times."""
+    """Check the global error at τ = 4 against solve_ivp (DOP853, rtol 1e-12, atol 1e-14).
+
+    Halving h divides it by ≈ 16, observed order log2(e_h / e_{h/2}) in [3.7, 4.3]. The
+    carrier mode makes the rhs time-dependent, which checks the t + h/2 stage times.
+    """
     model = VdpDuffing(VdpDuffingParams(nu=1.3), input_mode=mode)
     x0 = np.array([1.0, 0.0, 0.5, 0.0])
     u, T = 0.7, 4.0
@@ -51,8 +53,10 @@ def test_rk4_step_exact_for_cubic_in_time():
 
 
 def test_rk4_integrate_stop_and_non_finite():
-    """stop(x) ends at the first sub-step where it holds, returning that state and time;
-    a non-finite sub-step returns the last finite state."""
+    """Check that stop(x) ends at the first sub-step where it holds.
+
+    It returns that state and time; a non-finite sub-step returns the last finite state.
+    """
     def rhs(t, x, u):
         return np.array([u])
 
@@ -72,9 +76,11 @@ def test_rk4_integrate_stop_and_non_finite():
 # --------------------------------------------------------------------------------------------
 
 def test_microactuator_contact_is_detected_and_not_integrated_through():
-    """u = 3 (three times pull-in) drives x to 1: step returns 'contact', the state is finite
-    with 1 ≤ x ≤ 1 + |v|·h (one sub-step's overshoot), later steps return 'contact' and
-    change nothing."""
+    """Drive x to 1 with u = 3 (three times pull-in).
+
+    step returns 'contact', the state is finite with 1 ≤ x ≤ 1 + |v|·h (one sub-step's
+    overshoot), later steps return 'contact' and change nothing.
+    """
     sim = PlantSimulator(Microactuator(), [0.0, 0.0, 0.0], dt=0.05, substeps=10)
     reason, k = None, 0
     xs = []
@@ -197,7 +203,7 @@ def test_measured_subset_and_order():
 
 
 def test_dropout_fraction():
-    """dropout 0.3 over 5000 samples: fraction within ±0.03 (≈ 4.6 binomial σ)."""
+    """Check dropout 0.3 over 5000 samples: fraction within ±0.03 (≈ 4.6 binomial σ)."""
     sim = PlantSimulator(VdpDuffing(), [1.0, 0.0, 0.5, 0.0], 0.01, substeps=1, dropout=0.3,
                          seed=5)
     drops = 0
@@ -210,8 +216,11 @@ def test_dropout_fraction():
 
 
 def test_measurement_noise_std():
-    """σ_v = 0.05: sample std of y − C x over 2 × 4000 values within 5 % (≈ 6 σ of the
-    estimator), mean within 0.005; σ_w = 0 so the true state is noise-free."""
+    """Check σ_v = 0.05 on the samples.
+
+    Sample std of y − C x over 2 × 4000 values within 5 % (≈ 6 σ of the estimator), mean
+    within 0.005; σ_w = 0 so the true state is noise-free.
+    """
     sim = PlantSimulator(VdpDuffing(), [1.0, 0.0, 0.5, 0.0], 0.01, substeps=1, sigma_v=0.05,
                          seed=9)
     res = []
@@ -237,8 +246,11 @@ class ZeroModel:
 
 
 def test_process_disturbance_std_and_bias():
-    """σ_w = 0.2, bias [0, 1, −2]: increments/dt have std 0.2 within 5 % and mean = bias
-    within 0.02 (≈ 6 σ/√N); each component independent."""
+    """Check σ_w = 0.2 with bias [0, 1, −2] on the state increments.
+
+    Increments/dt have std 0.2 within 5 % and mean = bias within 0.02 (≈ 6 σ/√N); each
+    component independent.
+    """
     bias = np.array([0.0, 1.0, -2.0])
     sim = PlantSimulator(ZeroModel(), [0.0, 0.0, 0.0], 0.1, substeps=3, sigma_w=0.2, seed=4,
                          disturbance_bias=bias)
@@ -252,8 +264,11 @@ def test_process_disturbance_std_and_bias():
 
 
 def test_changing_levels_keeps_random_sequence():
-    """NoiseModel draws the same normals whatever the level: raising σ_v from 0.1 to 0.3 at
-    sample 100 scales the later noise by exactly 3 and keeps the dropout pattern."""
+    """Check that the noise model draws the same normals whatever the level.
+
+    Raising σ_v from 0.1 to 0.3 at sample 100 scales the later noise by exactly 3 and keeps
+    the dropout pattern.
+    """
     def residuals(change):
         sim = PlantSimulator(VdpDuffing(), [1.0, 0.0, 0.5, 0.0], 0.01, substeps=1,
                              sigma_v=0.1, dropout=0.2, seed=2)

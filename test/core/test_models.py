@@ -1,5 +1,6 @@
-"""Device models (DESIGN.md §2): Jacobians, flatness maps, actuator statics and normalization,
-parameter validation. Pure numpy/scipy, no ROS.
+"""Device models: Jacobians, flatness maps, actuator statics and normalization, parameters.
+
+Parameter validation included. Pure numpy/scipy, no ROS.
 
 Tolerances are stated next to each assert. "Relative" means |a − b| ≤ tol · max(1, |b|)
 unless said otherwise.
@@ -18,7 +19,7 @@ from mems_sim.models.microactuator import PhysicalActuator
 
 
 def rel_err(a, b):
-    """max |a − b| / max(1, max |b|)."""
+    """Return max |a − b| / max(1, max |b|)."""
     a, b = np.asarray(a), np.asarray(b)
     return float(np.max(np.abs(a - b)) / max(1.0, float(np.max(np.abs(b)))))
 
@@ -118,8 +119,11 @@ def vdp_flat(t, sig=VDP_SIG):
 
 
 def complex_step(f, t, h=1e-30):
-    """df/dt by the complex step Im f(t + ih)/h: no subtractive cancellation, error O(h²),
-    i.e. exact to machine precision for the analytic maps used here."""
+    """Return df/dt by the complex step Im f(t + ih)/h.
+
+    No subtractive cancellation, error O(h²), i.e. exact to machine precision for the
+    analytic maps used here.
+    """
     return np.imag(f(complex(t, h))) / h
 
 
@@ -177,8 +181,11 @@ def act_flat(t, sig=ACT_SIG):
 
 @pytest.mark.parametrize('zeta,r_e', [(1.0, 1.0), (0.3, 0.5), (0.0, 2.0)])
 def test_microactuator_flatness_round_trip_satisfies_model(zeta, r_e):
-    """q from (6.19), u from (6.20): x' = v = y', v' = −2ζv − x + q²/3 = y'',
-    q' from the model equals the analytic q' = 3 s'/(2q), s = y'' + 2ζy' + y (1e-9 rel)."""
+    """Check q from (6.19) and u from (6.20) against the model.
+
+    x' = v = y', v' = −2ζv − x + q²/3 = y'', q' from the model equals the analytic
+    q' = 3 s'/(2q), s = y'' + 2ζy' + y (1e-9 rel).
+    """
     model = Microactuator(MicroactuatorParams(zeta=zeta, r_e=r_e))
     for t in np.linspace(0.0, 20.0, 201):
         y = act_flat(t)
@@ -233,9 +240,11 @@ PHYS = dict(m=2e-9, b=4.5e-5, k_s=1.0, G0=2e-6, A=1e-8, eps=8.854e-12, R=1.0e9)
 
 
 def test_pull_in_voltage_formula():
-    """(6.4) against a numeric search over the physical static equilibria: at voltage V,
-    k(G0 − G) = εA V²/(2G²) ⇒ V(G)² = 2k G²(G0 − G)/(εA); its maximum is V_pi at G = 2G0/3
-    (rel 1e-9 for V, 1e-5 for G), and PhysicalActuator.rhs vanishes there."""
+    """Check (6.4) against a numeric search over the physical static equilibria.
+
+    At voltage V, k(G0 − G) = εA V²/(2G²) ⇒ V(G)² = 2k G²(G0 − G)/(εA); its maximum is V_pi
+    at G = 2G0/3 (rel 1e-9 for V, 1e-5 for G), and PhysicalActuator.rhs vanishes there.
+    """
     pa = PhysicalActuator(**PHYS)
     ea = pa.eps * pa.A
 
@@ -276,8 +285,11 @@ def test_physical_normalized_round_trip():
 
 
 def test_physical_and_normalized_trajectories_agree():
-    """Physical (6.3)/(6.5) and normalized (6.7) models from corresponding initial conditions,
-    voltage V(t) = V_pi·u(ω0 t): same normalized trajectory to 1e-8 (solve_ivp rtol 1e-11)."""
+    """Check the physical (6.3)/(6.5) against the normalized (6.7) model.
+
+    From corresponding initial conditions, voltage V(t) = V_pi·u(ω0 t): the same normalized
+    trajectory to 1e-8 (solve_ivp rtol 1e-11).
+    """
     pa = PhysicalActuator(**PHYS)
     model = Microactuator(pa.normalized())
     assert 0.3 < model.params.zeta < 0.7 and 0.5 < model.params.r_e < 2.0   # sane example
