@@ -1,10 +1,9 @@
 """The config layer and the offline loop import and run where no ROS package can be imported.
 
-A fresh interpreter whose import hook refuses rclpy and the message packages (`ros_blocked`)
+A fresh interpreter whose import hook refuses rclpy and the message packages (`run_blocked`)
 imports every module of `mems_control.config` and `mems_control.tools.offline`, builds the
 loop objects of both devices and runs a short offline loop.
 """
-from ros_blocked import run_blocked
 
 CODE = '''
 import importlib, json, pkgutil, sys
@@ -26,7 +25,7 @@ print(json.dumps({'modules': names, 'ticks': ticks, 'ros': ros}))
 '''
 
 
-def test_config_and_offline_need_no_ros():
+def test_config_and_offline_need_no_ros(run_blocked):
     out = run_blocked(CODE)
     assert 'mems_control.config.factories' in out['modules']
     assert 'mems_control.config.actuator_cases' in out['modules']

@@ -5,7 +5,7 @@
 A module may import its own layer and the ones below, never one above (every import counts,
 at module level or inside a function). Only `mems_control.ros` imports rclpy or a message
 package when it is imported: every other module imports in an interpreter where they cannot
-be (`ros_blocked`).
+be (the `run_blocked` fixture).
 """
 import ast
 import pathlib
@@ -13,7 +13,6 @@ import pkgutil
 
 import mems_control
 import mems_sim
-from ros_blocked import BLOCKED, run_blocked
 
 REPO = pathlib.Path(mems_control.__file__).resolve().parent.parent
 LAYERS = ('mems_sim', 'mems_control.numerics', 'mems_control.loop', 'mems_control.config',
@@ -24,7 +23,7 @@ ROS_ENTRY_POINTS = ()
 
 
 def _modules():
-    """{module name: source path} of every module of mems_sim and mems_control."""
+    """Map the name of every module of mems_sim and mems_control to its source path."""
     out = {}
     for pkg in (mems_sim, mems_control):
         out[pkg.__name__] = pathlib.Path(pkg.__file__)
@@ -46,7 +45,7 @@ def _layer(name):
 
 
 def _imports(name, path):
-    """[(imported module, line, at import time)] of a module's source."""
+    """List (imported module, line, at import time) of a module's source."""
     tree = ast.parse(path.read_text(encoding='utf-8'), str(path))
     package = name if path.name == '__init__.py' else name.rpartition('.')[0]
     found = []
@@ -71,7 +70,7 @@ def _imports(name, path):
     return found
 
 
-def _violations():
+def _violations(blocked):
     upward, mems_sim_out, ros_at_import = [], [], []
     for name, path in sorted(MODULES.items()):
         mine = _layer(name)
@@ -82,7 +81,7 @@ def _violations():
                 upward.append(f'{where} ({LAYERS[mine]} → {LAYERS[theirs]})')
             if name.startswith('mems_sim') and target.startswith('mems_control'):
                 mems_sim_out.append(where)
-            if (top and target.partition('.')[0] in BLOCKED
+            if (top and target.partition('.')[0] in blocked
                     and not name.startswith(ROS_LAYER + '.') and name not in ROS_ENTRY_POINTS):
                 ros_at_import.append(where)
     return upward, mems_sim_out, ros_at_import
@@ -94,18 +93,18 @@ def test_the_walk_finds_every_layer():
     assert 'mems_control.tools.cli.main' in MODULES
 
 
-def test_no_layer_imports_a_higher_one():
-    upward, _, _ = _violations()
+def test_no_layer_imports_a_higher_one(ros_packages):
+    upward, _, _ = _violations(ros_packages)
     assert upward == []
 
 
-def test_mems_sim_imports_nothing_from_mems_control():
-    _, mems_sim_out, _ = _violations()
+def test_mems_sim_imports_nothing_from_mems_control(ros_packages):
+    _, mems_sim_out, _ = _violations(ros_packages)
     assert mems_sim_out == []
 
 
-def test_only_the_ros_layer_imports_ros_at_import_time():
-    _, _, ros_at_import = _violations()
+def test_only_the_ros_layer_imports_ros_at_import_time(ros_packages):
+    _, _, ros_at_import = _violations(ros_packages)
     assert ros_at_import == []
 
 
@@ -122,7 +121,7 @@ print(json.dumps({{'failed': failed, 'mems_control_after_mems_sim': after_sim}})
 '''
 
 
-def test_every_module_outside_the_ros_layer_imports_without_ros():
+def test_every_module_outside_the_ros_layer_imports_without_ros(run_blocked):
     # a `__main__` module runs its program when imported: its imports are checked above
     names = [nm for nm in sorted(MODULES, key=lambda n: (not n.startswith('mems_sim'), n))
              if not nm.startswith(ROS_LAYER + '.') and nm not in ROS_ENTRY_POINTS

@@ -1,8 +1,9 @@
 """`mems run --offline`, `mems report` and `mems compare` where no ROS package can be imported.
 
 Each runs through `mems_control.tools.cli.main.main` in a subprocess whose import hook refuses
-rclpy and the message packages (`ros_blocked`). The bags are written here with rosbags alone
-(a synthetic run with known arrays), so the expected metrics are `run_metrics` of those arrays.
+rclpy and the message packages (the `run_blocked` fixture). The bags are written here with
+rosbags alone (a synthetic run with known arrays), so the expected metrics are `run_metrics` of
+those arrays.
 """
 import json
 
@@ -12,7 +13,6 @@ import pytest
 from mems_control.loop.metrics import run_metrics
 from mems_control.tools.offline import run_offline
 from mems_control.tools.session import prepare_params
-from ros_blocked import run_blocked
 
 NAMES = ('x1', 'x2', 'x3', 'x4')
 MEASURED = ('x1', 'x3')
@@ -31,7 +31,7 @@ def _arrays(gain):
 
 
 def _write_bag(path, gain):
-    """A rosbag2 (MCAP) of the loop topics of `_arrays(gain)` and one /diagnostics."""
+    """Write a rosbag2 (MCAP) of the loop topics of `_arrays(gain)` and one /diagnostics."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
     store = get_typestore(Stores.ROS2_JAZZY)
@@ -99,7 +99,7 @@ runs, bag_a, bag_b, cmp_out = {args}
 codes = [main(['run', 'vdp_duffing', '--offline', '--duration', '2', '--out', runs]),
          main(['report', bag_a]),
          main(['compare', bag_a, bag_b, '--out', cmp_out])]
-blocked = sorted(m for m in sys.modules if m.partition('.')[0] in ros_blocked.BLOCKED)
+blocked = sorted(m for m in sys.modules if m.partition('.')[0] in BLOCKED)
 try:
     import rclpy  # noqa: F401
     refused = False
@@ -109,7 +109,7 @@ print(json.dumps({{'codes': codes, 'ros_modules': blocked, 'rclpy_refused': refu
 '''
 
 
-def test_offline_run_report_and_compare_need_no_ros(tmp_path):
+def test_offline_run_report_and_compare_need_no_ros(tmp_path, run_blocked):
     run_dir, cmp_dir = tmp_path / 'offline', tmp_path / 'compare'
     bag_a, bag_b = tmp_path / 'a' / 'bag', tmp_path / 'b' / 'bag'
     _write_bag(bag_a, 0.1)
