@@ -23,7 +23,8 @@ setup(
     zip_safe=True,
     maintainer='mems_control developers',
     maintainer_email='mems-control@example.org',
-    description='Observer-based robust control of MEMS over ROS 2 (H-infinity, flatness, neurofuzzy)',
+    description=('Observer-based robust control of MEMS over ROS 2'
+                 ' (H-infinity, flatness, neurofuzzy)'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -1,4 +1,4 @@
-"""Run metrics (DESIGN.md §5) from per-tick arrays: RMS errors over the second half, etc."""
+"""Run metrics from per-tick arrays: RMS errors over the second half, etc."""
 import numpy as np
 
 

@@ -86,8 +86,10 @@ class _CheckpointFile:
         pass
 
     def commit(self, final=False):
-        """Write the pending bytes at their offset, the provisional tail after them unless
-        `final` (then the file ends with them)."""
+        """Write the pending bytes at their offset.
+
+        The provisional tail follows them unless `final` (then the file ends with them).
+        """
         blob = bytes(self.pending) if final else bytes(self.pending) + _PROVISIONAL_TAIL
         written = 0
         while written < len(blob):
@@ -119,7 +121,7 @@ class _McapStorage:
             {'offered_qos_profiles': conn.qos_yaml()})
 
     def write(self, conn, timestamp, data):
-        """True when a full chunk went to disk."""
+        """Add one message; return True when a full chunk went to disk."""
         self.writer.add_message(self.channels[conn.id], timestamp, bytes(data), timestamp)
         self.pending = True
         if self.file.pending:
@@ -179,8 +181,10 @@ class _Sqlite3Storage:
 
 
 class BagWriter:
-    """A rosbag2 bag being written: `open()`, `add_connection`, `write`, `checkpoint`,
-    `close()`. The bag directory must not exist."""
+    """A rosbag2 bag being written; its directory must not exist.
+
+    Use: `open()`, `add_connection`, `write`, `checkpoint`, `close()`.
+    """
 
     def __init__(self, path, storage='mcap', typestore=None):
         if storage not in STORAGES:
@@ -209,8 +213,10 @@ class BagWriter:
         self._write_metadata()
 
     def add_connection(self, topic, msgtype, offered_qos_profiles=()):
-        """A new topic of `msgtype` (its definition from the typestore); `offered_qos_profiles`
-        as dicts of the rosbag2 v9 metadata."""
+        """Add a topic of `msgtype` (its definition from the typestore).
+
+        `offered_qos_profiles` are dicts as in the rosbag2 v9 metadata.
+        """
         if self.typestore is None:
             from rosbags.typesys import Stores, get_typestore
             self.typestore = get_typestore(Stores.ROS2_JAZZY)

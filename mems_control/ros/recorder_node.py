@@ -78,7 +78,7 @@ def parse_topics(entries):
 
 
 def message_class(msgtype):
-    """The rclpy message class of 'pkg/msg/Type'."""
+    """Return the rclpy message class of 'pkg/msg/Type'."""
     pkg, _, name = msgtype.split('/')
     try:
         return getattr(importlib.import_module(f'{pkg}.msg'), name)
@@ -87,7 +87,7 @@ def message_class(msgtype):
 
 
 def qos_dict(profile):
-    """An rclpy QoSProfile as the rosbag2 (version 9) metadata lists offered profiles."""
+    """Return an rclpy QoSProfile as the rosbag2 (version 9) metadata lists offered profiles."""
     def dur(d):
         ns = d.nanoseconds
         return {'sec': ns // NS_PER_S, 'nsec': ns % NS_PER_S}
@@ -214,8 +214,10 @@ class RecorderNode(Node):
 
     # -- state ------------------------------------------------------------------------------
     def connected(self, publishers=None):
-        """True when every topic has a subscription matched to its publishers
-        (`publishers`: {resolved or given name: minimum count}, default 1 each)."""
+        """Return True when every topic has a subscription matched to its publishers.
+
+        `publishers`: {resolved or given name: minimum count}, default 1 each.
+        """
         want = {self.resolve_topic_name(k): n for k, n in (publishers or {}).items()}
         return all(t.sub is not None and t.sub.get_publisher_count() >= want.get(t.name, 1)
                    for t in self.topics.values())

@@ -76,8 +76,10 @@ def spin_until_finished(executor, node, stop, context, watch_period=0.05):
 
 
 def close_ros(executor, nodes, context):
-    """Remove `nodes` from `executor` and destroy them, then shut the executor and `context`
-    down (a listener's or a benchmark's own context)."""
+    """Remove `nodes` from `executor`, destroy them, then shut down the executor and `context`.
+
+    `context` is the caller's own (a listener's or a benchmark's).
+    """
     import rclpy
     for nd in nodes:
         executor.remove_node(nd)
@@ -88,9 +90,11 @@ def close_ros(executor, nodes, context):
 
 
 def freeze_heap():
-    """Collect once, then move every object made so far (rclpy, numpy, scipy, numba: ~10^6
-    objects) out of the collector's reach (`gc.freeze`): a full collection over them took
-    ~55 ms, a stall of 55 ticks at 1 kHz; objects made later are collected as usual."""
+    """Collect once, then move every object made so far out of the collector's reach.
+
+    `gc.freeze` on the objects of rclpy, numpy, scipy, numba (~10^6): a full collection over
+    them took ~55 ms, a stall of 55 ticks at 1 kHz. Objects made later are collected as usual.
+    """
     gc.collect()
     gc.freeze()
 

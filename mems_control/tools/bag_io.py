@@ -77,7 +77,7 @@ class RunData:
         return {'t': self.t, 'x': self.x, 'x_hat': self.x_hat, 'x_d': self.x_d, 'u': self.u}
 
     def unmeasured(self):
-        """Indices of the states that are not measured (all of them if that is none)."""
+        """Return the indices of the unmeasured states (all of them if every state is measured)."""
         idx = [i for i, nm in enumerate(self.names) if nm not in self.measured]
         return idx or list(range(len(self.names)))
 
@@ -109,7 +109,7 @@ class RunData:
 
 
 def find_bag(path):
-    """The bag directory (or storage file) of `path`: a bag, or a run folder holding one."""
+    """Return the bag directory (or storage file) of `path`: a bag, or a run folder holding one."""
     p = Path(path)
     if not p.exists():
         raise BagError(f'{path}: no such file or directory')
@@ -158,10 +158,12 @@ _EMPTY = np.zeros(0)
 
 
 def _parse_joint_state_le(raw):
-    """(JointStateData, layout) of little-endian CDR bytes (XCDR1, alignment counted from
-    byte 4), parsed by hand. `layout`: the byte ranges that hold no value (encapsulation,
-    frame_id, names, sequence lengths) and the (offset, count) of the three arrays. Raises on
-    anything unexpected (the caller falls back to rosbags)."""
+    """Parse little-endian CDR bytes by hand into (JointStateData, layout).
+
+    XCDR1, alignment counted from byte 4. `layout`: the byte ranges that hold no value
+    (encapsulation, frame_id, names, sequence lengths) and the (offset, count) of the three
+    arrays. Raises on anything unexpected (the caller falls back to rosbags).
+    """
     buf = bytes(raw)
     if buf[:2] != b'\x00\x01':
         raise ValueError('not little-endian CDR')
@@ -196,7 +198,7 @@ def _parse_joint_state_le(raw):
 
 
 def decode_joint_state(raw, store):
-    """JointStateData of serialized JointState bytes (by hand, else rosbags' typestore)."""
+    """Decode serialized JointState bytes to JointStateData (by hand, else rosbags' typestore)."""
     try:
         return _parse_joint_state_le(raw)[0]
     except (struct.error, ValueError, UnicodeDecodeError):
@@ -206,9 +208,12 @@ def decode_joint_state(raw, store):
 
 
 def decode_joint_states(raws, store):
-    """[JointStateData] of one topic's messages. When they all share the layout of the first
-    (same size, names, frame_id, array lengths: the normal case) they are decoded at once with
-    numpy, a few hundred times faster than message by message; otherwise one by one."""
+    """Decode one topic's messages to [JointStateData].
+
+    When they all share the layout of the first (same size, names, frame_id, array lengths: the
+    normal case) they are decoded at once with numpy, a few hundred times faster than message by
+    message; otherwise one by one.
+    """
     if not raws:
         return []
     try:
@@ -234,9 +239,11 @@ def _typestore():
 
 
 def read_messages(path, topics=None):
-    """{topic: [(bag timestamp ns, decoded message)]} of `topics` (None: all), and the
-    per-topic counts of the whole bag. JointState messages come as `JointStateData`, others as
-    rosbags message objects. BagError for anything unreadable."""
+    """Read the messages of `topics` (None: all) and the per-topic counts of the whole bag.
+
+    The messages as {topic: [(bag timestamp ns, decoded message)]}: JointState messages come as
+    `JointStateData`, others as rosbags message objects. BagError for anything unreadable.
+    """
     from rosbags.rosbag2 import Reader
     bag = find_bag(path)
     store = _typestore()
@@ -276,7 +283,7 @@ def topic_names(path):
 
 
 def _namespace(topics, namespace):
-    """The namespace ('' for the root) of the run's loop topics in the bag."""
+    """Return the namespace ('' for the root) of the run's loop topics in the bag."""
     if namespace is not None:
         ns = '/' + namespace.strip('/')
         return '' if ns == '/' else ns
@@ -306,7 +313,7 @@ def _values(msg, names, field):
 
 
 def read_run(path, namespace=None, with_params=True):
-    """A `RunData` of the run recorded in `path` (bag dir, bag file or run folder)."""
+    """Read the run recorded in `path` (bag dir, bag file or run folder) as a `RunData`."""
     bag = find_bag(path)
     types = topic_names(bag)
     ns = _namespace(types, namespace)

@@ -95,7 +95,7 @@ def states_figure(run):
 
 
 def control_figure(run):
-    """The control input u over τ (and V = u cos ντ in carrier mode)."""
+    """Plot the control input u over τ (and V = u cos ντ in carrier mode)."""
     fig, (ax,) = new_figure()
     ax.plot(run.t, run.u, color='tab:purple', label='u (command)', **LINE)
     nu = run.param('controller', 'nu')
@@ -112,7 +112,7 @@ def control_figure(run):
 
 
 def estimation_error_figure(run):
-    """x − x̂ of the unmeasured states."""
+    """Plot the estimation error x − x̂ of the unmeasured states."""
     idx = run.unmeasured()
     fig, axes = new_figure(len(idx), 1)
     for ax, i in zip(axes, idx):
@@ -175,8 +175,11 @@ def build_figures(run):
 
 
 def write_png(fig, path, colors=PALETTE):
-    """The figure as a palette PNG (octree-quantized to `colors` colours: line plots lose
-    nothing visible and the file is a third of the RGB one), FIGSIZE × DPI pixels."""
+    """Save the figure to `path` as a palette PNG of FIGSIZE × DPI pixels.
+
+    Octree-quantized to `colors` colours: line plots lose nothing visible and the file is a
+    third of the RGB one.
+    """
     from PIL import Image
     fig.canvas.draw()
     rgb = Image.fromarray(np.asarray(fig.canvas.buffer_rgba())).convert('RGB')
@@ -196,8 +199,11 @@ def save_figures(figures, out_dir, prefix=''):
 
 
 def replay_figure(run, scored, label='replay'):
-    """Estimation error of the unmeasured states: recorded estimate against an offline replay
-    (`scored` from `mems_control.tools.cli.replay.score`)."""
+    """Plot the estimation error of the unmeasured states, recorded and replayed.
+
+    The recorded estimate against an offline replay (`scored` from
+    `mems_control.tools.cli.replay.score`).
+    """
     idx = run.unmeasured()
     fig, axes = new_figure(len(idx), 1)
     for ax, i in zip(axes, idx):
@@ -221,7 +227,7 @@ BAG_METRICS = 'bag_metrics.json'
 
 
 def default_out_dir(bag_path):
-    """The run folder (the bag's parent when it holds params.yaml), else `<bag>_report`."""
+    """Return the run folder (the bag's parent when it holds params.yaml), else `<bag>_report`."""
     bag = os.path.abspath(str(bag_path))
     parent = os.path.dirname(bag)
     if os.path.isfile(os.path.join(parent, 'params.yaml')):

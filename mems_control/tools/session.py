@@ -42,7 +42,7 @@ def apply_overrides(params, assignments):
 
 
 def prepare_params(scenario, duration=None, realtime=False, overrides=()):
-    """The merged parameters of a run of `scenario`: overrides, duration, timing mode."""
+    """Return the merged parameters of a run of `scenario`: overrides, duration, timing mode."""
     params = load_scenario(scenario)
     for node in NODES:
         if node not in params:
@@ -131,11 +131,14 @@ class LoopSession:
                 raise RuntimeError(f'run exceeded {wall_limit:.0f} s of wall time')
 
     def run_until_finished(self, wall_limit, stop=None, on_progress=None, period=0.1):
-        """Spin until the plant has finished (or `stop.set`); RuntimeError after `wall_limit`
-        seconds. The executor dispatches in its own loop (`spin_until_future_complete`), no
-        Python call per event as in `spin_until`; the plant's `finished_future` ends it, and a
-        timer every `period` s calls `on_progress` and checks `stop` and the wall limit (the
-        EventsExecutor does not return at its timeout while events keep coming)."""
+        """Spin until the plant has finished (or `stop.set`).
+
+        RuntimeError after `wall_limit` seconds. The executor dispatches in its own loop
+        (`spin_until_future_complete`), no Python call per event as in `spin_until`; the plant's
+        `finished_future` ends it, and a timer every `period` s calls `on_progress` and checks
+        `stop` and the wall limit (the EventsExecutor does not return at its timeout while events
+        keep coming).
+        """
         from rclpy.task import Future
         done = Future()
         t0 = time.monotonic()
@@ -168,7 +171,10 @@ class LoopSession:
         self.plant.start()
 
     def finish_recording(self):
-        """A last /diagnostics from each loop node, then the bag is closed (no-op unrecorded)."""
+        """Publish a last /diagnostics from each loop node, then close the bag.
+
+        A no-op when the run is not recorded.
+        """
         rec = self.recorder
         if rec is None or rec.writer is None:
             return
@@ -217,7 +223,8 @@ def run_closed_loop(params, out_dir=None, executor='events', timeout=None, quiet
 
     With `out_dir` and `record`, the folder also gets the rosbag2 bag `bag/` of every loop
     topic and (`figures`) the report drawn from it (`mems report`). Unless `quiet`, SIGINT and
-    SIGTERM end the run early; `progress(t)` is called with the plant's time as it runs."""
+    SIGTERM end the run early; `progress(t)` is called with the plant's time as it runs.
+    """
     from mems_control.ros.runtime import StopFlag
     bag_path = None
     if out_dir:
@@ -272,8 +279,10 @@ def _connected(plant, estimator, controller, collector, extra=0):
 
 
 def run_offline_to(params, out_dir):
-    """The loop without ROS (`offline.run_offline`), with params.yaml and metrics.json in
-    `out_dir`; returns (metrics, arrays)."""
+    """Run the loop without ROS (`offline.run_offline`); returns (metrics, arrays).
+
+    params.yaml and metrics.json are written in `out_dir`.
+    """
     from mems_control.tools.offline import run_offline
     metrics, data = run_offline(params)
     os.makedirs(out_dir, exist_ok=True)

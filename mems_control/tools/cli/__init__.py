@@ -1,0 +1,1 @@
+"""Subcommands of the `mems` command line (`mems_control.tools.cli.main`)."""

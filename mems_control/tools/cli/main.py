@@ -1,5 +1,7 @@
-"""The `mems` command line: `mems run SCENARIO`, `report`, `replay`, `compare`, `bench`,
-`scenarios`."""
+"""The `mems` command line.
+
+Subcommands: `mems run SCENARIO`, `report`, `replay`, `compare`, `bench`, `scenarios`.
+"""
 import argparse
 import os
 import sys

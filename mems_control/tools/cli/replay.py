@@ -82,7 +82,7 @@ def _flatten(d, prefix=''):
 
 
 def _ros_value(v):
-    """A YAML value as rclpy's Parameter accepts it (a list of mixed int/float → floats)."""
+    """Convert a YAML value to what rclpy's Parameter accepts (mixed int/float lists → floats)."""
     if isinstance(v, list) and v and all(isinstance(e, (int, float)) and not isinstance(e, bool)
                                          for e in v) and any(isinstance(e, float) for e in v):
         return [float(e) for e in v]
@@ -90,10 +90,12 @@ def _ros_value(v):
 
 
 def build_estimator(section):
-    """(estimator, estimate names, measured names, output) built by `EstimatorNode` from
-    `section`; `output(step_result)` is what the node publishes (the flatness observer
-    publishes more than its step's result). ValueError with the node's own message when a
-    parameter is invalid."""
+    """Build the estimator from `section` as `EstimatorNode` does.
+
+    Returns (estimator, estimate names, measured names, output); `output(step_result)` is what
+    the node publishes (the flatness observer publishes more than its step's result).
+    ValueError with the node's own message when a parameter is invalid.
+    """
     import rclpy
     from rclpy.parameter import Parameter
     from rclpy.signals import SignalHandlerOptions
@@ -124,9 +126,12 @@ def build_estimator(section):
 
 
 def replay(run, est, measured=None, names=None, output=None):
-    """Feed `est` the recorded measurements as the estimator node did; returns a dict:
-    stamps_ns (processed), x_hat (rows, the run's state names), missing_commands, failures.
-    `names`: what `output(est.step(...))` holds (default: the run's states)."""
+    """Feed `est` the recorded measurements as the estimator node did.
+
+    Returns a dict: stamps_ns (processed), x_hat (rows, the run's state names),
+    missing_commands, failures. `names`: what `output(est.step(...))` holds (default: the run's
+    states).
+    """
     if measured is not None and tuple(measured) != tuple(run.measured):
         raise ValueError(f'the estimator measures {list(measured)} but the bag holds '
                          f'{list(run.measured)}')
@@ -168,8 +173,11 @@ def replay(run, est, measured=None, names=None, output=None):
 
 
 def score(run, result):
-    """RMS estimation errors (second half) of the replay and of the recorded estimate, on the
-    stamps where the replay, the recording and the truth all exist; and their difference."""
+    """Score the replay and the recorded estimate: RMS estimation errors (second half).
+
+    On the stamps where the replay, the recording and the truth all exist; and their
+    difference.
+    """
     n = len(run.names)
     keep = [i for i, s in enumerate(result['stamps_ns'].tolist())
             if s in run.truth and s in run.estimates]

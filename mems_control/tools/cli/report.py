@@ -10,7 +10,7 @@ from mems_control.tools.report import write_report
 
 
 def format_metrics(metrics):
-    """The metrics of a recorded run as a small table."""
+    """Format the metrics of a recorded run as a small table."""
     names = list(metrics['rms_tracking_error'])
     lines = ['', f'{"state":<8}{"RMS tracking":>14}{"RMS estimation":>16}']
     for nm in names:

@@ -37,7 +37,7 @@ class Progress:
 
 
 def format_summary(metrics, out_dir=None):
-    """The metrics of a run as a small table."""
+    """Format the metrics of a run as a small table."""
     names = list(metrics['rms_tracking_error'])
     lines = ['', f'{"state":<8}{"RMS tracking":>14}{"RMS estimation":>16}']
     for nm in names:
