@@ -1,5 +1,8 @@
-"""H∞ Kalman filter (6.124)–(6.125) and the filterpy EKF: equivalences, hand-computed steps,
-the validity condition, convergence on the VdP–Duffing MEMS, dropouts and bad inputs."""
+"""H∞ Kalman filter (6.124)–(6.125) and the filterpy EKF.
+
+Equivalences, hand-computed steps, the validity condition, convergence on the VdP–Duffing
+MEMS, dropouts and bad inputs.
+"""
 import functools
 import importlib.util
 import subprocess
@@ -434,16 +437,19 @@ def test_make_estimator_registry():
 
 
 def test_core_does_not_import_rclpy():
-    code = ('import sys, mems_control.numerics.estimators as e, mems_control.numerics.estimators.hinf_kf, '
+    code = ('import sys, mems_control.numerics.estimators as e, '
+            'mems_control.numerics.estimators.hinf_kf, '
             'mems_control.numerics.estimators.ekf; assert "rclpy" not in sys.modules')
     subprocess.run([sys.executable, '-c', code], check=True)
 
 
 def test_predict_ahead_gives_bit_identical_steps_and_is_dropped_when_stale():
-    """`predict_ahead(t, u)` before `step(t, y, u)` changes nothing, bit for bit, over a run
-    with dropouts, and the step then does no time update of its own; a prediction for
+    """`predict_ahead(t, u)` before `step(t, y, u)` changes nothing, bit for bit.
+
+    Over a run with dropouts the step then does no time update of its own; a prediction for
     another t or u, or made before Q changed or a reset, is not used (the step redoes the
-    time update): the same x̂, P and counters as without."""
+    time update): the same x̂, P and counters as without.
+    """
     _, rows = vdp_record(seed=5, dropout=0.2)
     ref, ahead = vdp_filter('hinf_kf', theta=0.02), vdp_filter('hinf_kf', theta=0.02)
     in_step, updates_in_step = [False], []
@@ -482,10 +488,12 @@ def test_predict_ahead_gives_bit_identical_steps_and_is_dropped_when_stale():
 
 
 def test_one_weight_check_for_filters_and_controllers():
-    """`weights.weight_matrix` shapes and checks every weight the same way: a scalar, n
-    diagonal entries, n² row-major entries or n×n; refused (with the reason) when asymmetric,
-    not positive definite, non-finite or of another size; the H∞ controller's Q and the
-    adaptive controller's Q1/Q2 go through it too."""
+    """`weights.weight_matrix` shapes and checks every weight the same way.
+
+    A scalar, n diagonal entries, n² row-major entries or n×n; refused (with the reason) when
+    asymmetric, not positive definite, non-finite or of another size; the H∞ controller's Q
+    and the adaptive controller's Q1/Q2 go through it too.
+    """
     from mems_control.numerics.controllers.adaptive_fuzzy import AdaptiveFuzzyController
     from mems_control.numerics.controllers.hinf import HInfController
     from mems_control.config.actuator_cases import DEFAULTS, make_reference

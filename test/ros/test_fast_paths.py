@@ -1,7 +1,10 @@
-"""Fast paths of issue #7 against their reference implementations: the scalar RK4 of each
-model (bit-identical to the generic numpy RK4, events included), the closed loop with and
-without it, the setpoint's float arithmetic, the raw-CDR JointState I/O of the loop nodes
-(against rclpy's serializer and `read_joint_state`'s rejections), and the latency histogram."""
+"""Fast paths against their reference implementations.
+
+The scalar RK4 of each model (bit-identical to the generic numpy RK4, events included), the
+closed loop with and without it, the setpoint's float arithmetic, the raw-CDR JointState I/O
+of the loop nodes (against rclpy's serializer and `read_joint_state`'s rejections), and the
+latency histogram.
+"""
 import math
 
 import numpy as np
@@ -119,7 +122,7 @@ def test_closed_loop_identical_on_both_paths(generic_only):
 
 
 def reference_derivatives(ref, t):
-    """The array form Reference.derivatives had: d += a·[s, ωc, −ω²s, −ω³c, ω⁴s]."""
+    """Return the array form Reference.derivatives had: d += a·[s, ωc, −ω²s, −ω³c, ω⁴s]."""
     d = np.zeros(5)
     d[0] = ref.offset
     for a, w, phi in ref.sines:
@@ -142,8 +145,10 @@ def test_setpoint_float_arithmetic_equals_the_array_form():
 
 
 def test_setpoint_prepared_ahead_is_the_same_and_only_for_its_time():
-    """`prepare(t)` then `at(t)`: the values a fresh setpoint gives at t, bit for bit; a
-    prepared t is not returned for another t."""
+    """`prepare(t)` then `at(t)`: the values a fresh setpoint gives at t, bit for bit.
+
+    A prepared t is not returned for another t.
+    """
     ref = Reference('sines', 0.1, [0.5, 0.2], [0.7, 2.3], [0.0, 1.0])
     sp, fresh = (FlatSetpoint(make_model('vdp_duffing'), ref) for _ in range(2))
     for k in range(200):
@@ -304,8 +309,10 @@ def test_latency_stats_percentiles_and_constant_memory():
 
 
 def test_latency_percentiles_equal_the_ranked_samples():
-    """Each percentile is the 1 µs bin edge above the ceil(q·n)-th smallest sample (capped
-    by the max), with or without overflow: the histogram summed only up to the max bin."""
+    """Each percentile is the 1 µs bin edge above the ceil(q·n)-th smallest sample.
+
+    Capped by the max, with or without overflow: the histogram summed only up to the max bin.
+    """
     rng = np.random.default_rng(4)
     for overflow in (False, True):
         st = LatencyStats(max_us=3000)
@@ -322,9 +329,12 @@ def test_latency_percentiles_equal_the_ranked_samples():
 
 
 def test_throttled_log_checks_its_throttle_before_rclpy():
-    """ThrottledLog: at most one message per key and period reaches the logger (a suppressed
-    one never calls it: rclpy looks up the caller's frame first, ms with numba loaded); the
-    three severities through one object are three call sites, which rclpy requires."""
+    """ThrottledLog: at most one message per key and period reaches the logger.
+
+    A suppressed one never calls it (rclpy looks up the caller's frame first, ms with numba
+    loaded); the three severities through one object are three call sites, which rclpy
+    requires.
+    """
     import rclpy.logging
 
     from mems_control.ros.ros_io import ThrottledLog

@@ -7,29 +7,29 @@ Executors are spun in-process with bounded `spin_once` loops; every test has its
 rclpy Context. Wall-time bounds below are generous guards against hangs, not assertions on
 speed (except the realtime rate test, whose bound is stated).
 """
-import contextlib  # noqa: E402
-import math  # noqa: E402
-import signal  # noqa: E402
-import time  # noqa: E402
+import contextlib
+import math
+import signal
+import time
 
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-import rclpy  # noqa: E402
-import rclpy.context  # noqa: E402
-from builtin_interfaces.msg import Time  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.experimental import EventsExecutor  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
+import numpy as np
+import pytest
+import rclpy
+import rclpy.context
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 
-from mems_sim.integrate import NoiseModel  # noqa: E402
-from mems_sim.models import make_model  # noqa: E402
-from mems_control.ros.plant_node import PlantNode  # noqa: E402
-from mems_sim.simulator import PlantSimulator  # noqa: E402
+from mems_sim.integrate import NoiseModel
+from mems_sim.models import make_model
+from mems_control.ros.plant_node import PlantNode
+from mems_sim.simulator import PlantSimulator
 
 NS = 1_000_000_000
 QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)

@@ -1,6 +1,9 @@
-"""`LoopSession.run_until_finished` (the executor's own dispatch loop on the plant's
-`finished_future`) against `spin_until` (a Python `spin_once` loop): the same run, bit for
-bit, every callback run; and a stop flag ends it early with the loop still consistent."""
+"""`LoopSession.run_until_finished` against `spin_until`: the same run, bit for bit.
+
+`run_until_finished` is the executor's own dispatch loop on the plant's `finished_future`,
+`spin_until` a Python `spin_once` loop: every callback runs in both; and a stop flag ends it
+early with the loop still consistent.
+"""
 import numpy as np
 
 from mems_control.tools.session import LoopSession, prepare_params

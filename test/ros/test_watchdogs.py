@@ -1,6 +1,7 @@
-"""Watchdogs and safe states (issue #6): the controller's safe state, the slew-rate limit, the
-estimator's predictions through dropouts and its degraded state, clock resets (a restarted
-plant) and future stamps.
+"""Watchdogs and safe states of the estimator and controller nodes.
+
+The controller's safe state, the slew-rate limit, the estimator's predictions through dropouts
+and its degraded state, clock resets (a restarted plant) and future stamps.
 
 The estimator and controller nodes are driven in-process by hand-published /clock,
 measurement, voltage_command and state_estimate messages (stamps in simulated time, Ts = 0.01),
@@ -13,27 +14,27 @@ import math
 import numpy as np
 import pytest
 
-import rclpy  # noqa: E402
-import rclpy.context  # noqa: E402
-from builtin_interfaces.msg import Time  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from rclpy.experimental import EventsExecutor  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
+import rclpy
+import rclpy.context
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 
-from mems_control.numerics.controllers.hinf import HInfController  # noqa: E402
-from mems_control.numerics.weights import weight_matrix  # noqa: E402
-from mems_control.config import actuator_methods  # noqa: E402
-from mems_control.loop.clock_follower import FUTURE_PERIODS  # noqa: E402
-from mems_control.config.models import model_from_values  # noqa: E402
+from mems_control.numerics.controllers.hinf import HInfController
+from mems_control.numerics.weights import weight_matrix
+from mems_control.config import actuator_methods
+from mems_control.loop.clock_follower import FUTURE_PERIODS
+from mems_control.config.models import model_from_values
 from mems_control.config.controller import reference_from_values
-from mems_control.ros.controller_node import ControllerNode  # noqa
+from mems_control.ros.controller_node import ControllerNode
 from mems_control.config.estimator import estimator_from_values
-from mems_control.ros.estimator_node import EstimatorNode  # noqa: E402
-from mems_control.numerics.setpoints import FlatSetpoint  # noqa: E402
+from mems_control.ros.estimator_node import EstimatorNode
+from mems_control.numerics.setpoints import FlatSetpoint
 
 NS = 1_000_000_000
 TS = 10_000_000                          # 0.01 in ns
@@ -91,12 +92,14 @@ class Driver(Node):
         self.pub_est.publish(joint(ns, names, position=x))
 
     def status(self, component):
-        """The node's diagnostic statuses received so far, as (level, message, values)."""
+        """Return the node's diagnostic statuses received so far, as (level, message, values)."""
         return [(s.level, s.message, {kv.key: kv.value for kv in s.values})
                 for s in self.diag if s.name.endswith(f': {component}')]
 
 
 class Harness:
+    """One rclpy Context and EventsExecutor with the Driver and the nodes under test."""
+
     def __init__(self):
         self.ctx = rclpy.context.Context()
         rclpy.init(context=self.ctx)
@@ -338,9 +341,12 @@ def measured_sample(h, k):
 
 
 def test_estimator_predicts_max_predictions_then_degrades_then_recovers(h):
-    """Samples 0, 1 measured; then /clock only: exactly max_predictions predictions, each the
+    """Through /clock alone the estimator predicts max_predictions samples, then degrades.
+
+    Samples 0, 1 measured; then /clock only: exactly max_predictions predictions, each the
     pure time update of an independent filter (y = None) with the command answering the
-    sample before; then none, `degraded` (ERROR, at once); a measurement ends it."""
+    sample before; then none, `degraded` (ERROR, at once); a measurement ends it.
+    """
     m = 4
     est = h.node(EstimatorNode, max_predictions=m, theta=0.01)
     h.connect(est=est)
@@ -382,10 +388,13 @@ def test_estimator_predicts_max_predictions_then_degrades_then_recovers(h):
 
 
 def test_unannounced_gaps_are_stepped_through(h):
-    """Samples 0, 1 measured (the clock period becomes known). A measurement at sample 3 with
+    """The filter is stepped with y = None through the samples nothing announced.
+
+    Samples 0, 1 measured (the clock period becomes known). A measurement at sample 3 with
     no /clock for 2 (2 periods ahead of the clock: not `future`), then a /clock at 7 with none
-    for 4..6: the filter is stepped with y = None through the samples nothing announced (the
-    time that passed, not one period), unpublished; 3 and 7 are published."""
+    for 4..6: the filter steps through the time that passed, not one period, unpublished; 3
+    and 7 are published.
+    """
     est = h.node(EstimatorNode)
     h.connect(est=est)
     d = h.driver
@@ -424,10 +433,13 @@ def test_unannounced_gaps_are_stepped_through(h):
 # --------------------------------------------------------------------------------------------
 
 def test_clock_jump_back_resets_estimator_and_controller(h):
-    """After 5 samples the plant restarts: its measurement at 0 comes before the /clock at 0
+    """A clock that jumps back (a restarted plant) resets the estimator and the controller.
+
+    After 5 samples the plant restarts: its measurement at 0 comes before the /clock at 0
     (rejected stale, kept), the clock jumps back: both nodes reset (clock_resets 1), the
     estimator's first output is the fresh filter's first step, the controller's command a
-    fresh controller's; the new stamps 0, 1, 2 go through."""
+    fresh controller's; the new stamps 0, 1, 2 go through.
+    """
     est = h.node(EstimatorNode)
     ctrl = h.node(ControllerNode, rho_min_period=0.0)
     h.connect(est, ctrl)
@@ -454,9 +466,11 @@ def test_clock_jump_back_resets_estimator_and_controller(h):
 
 
 def test_future_stamps_rejected_and_counted(h):
-    """Once the clock's period is known, a measurement (estimator) or an estimate
-    (controller) stamped more than 2 periods after the latest /clock is rejected as
-    `future`, counted on /diagnostics; FUTURE_PERIODS ahead is accepted."""
+    """Inputs stamped more than 2 periods after the latest /clock are rejected as `future`.
+
+    Once the clock's period is known, a measurement (estimator) or an estimate (controller)
+    stamped so is rejected and counted on /diagnostics; FUTURE_PERIODS ahead is accepted.
+    """
     est = h.node(EstimatorNode)
     ctrl = h.node(ControllerNode, rho_min_period=0.0, watchdog_periods=0)
     h.connect(est, ctrl)
@@ -478,8 +492,10 @@ def test_future_stamps_rejected_and_counted(h):
 
 
 def test_clock_remapped_per_device():
-    """Two devices in one domain: `-r /clock:=/dev1/clock` moves the nodes' /clock (the
-    README's advice), beside `__ns:=/dev1` for the relative loop topics."""
+    """Two devices in one domain: `-r /clock:=/dev1/clock` moves the nodes' /clock.
+
+    This is the README's advice, beside `__ns:=/dev1` for the relative loop topics.
+    """
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx, args=['--ros-args', '-r', '__ns:=/dev1',
                                   '-r', '/clock:=/dev1/clock'])

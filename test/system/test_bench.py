@@ -1,5 +1,8 @@
-"""`mems bench` on a tiny configuration (no timing asserted: only that it runs and reports),
-and the plant's timing summary (`stats_file`) and latency diagnostics."""
+"""`mems bench` on a tiny configuration, the plant's timing summary and latency diagnostics.
+
+No timing is asserted for the bench: only that it runs and reports. The plant's summary is
+its `stats_file`.
+"""
 import json
 import os
 import subprocess
@@ -14,8 +17,8 @@ SECTIONS = ('machine', 'riccati', 'riccati_1khz', 'controller_tick', 'kf_step', 
 def test_mems_bench_quick_writes_the_table_and_valid_json(tmp_path, node_env):
     out = tmp_path / 'bench.json'
     proc = subprocess.run(
-        [sys.executable, '-m', 'mems_control.tools.cli.main', 'bench', '--quick', '--json', str(out),
-         '--domain', os.environ['ROS_DOMAIN_ID']],
+        [sys.executable, '-m', 'mems_control.tools.cli.main', 'bench', '--quick',
+         '--json', str(out), '--domain', os.environ['ROS_DOMAIN_ID']],
         env=node_env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert 'Traceback' not in proc.stderr, proc.stderr[-3000:]

@@ -31,18 +31,18 @@ import time
 
 import pytest
 
-import rclpy  # noqa: E402
-import rclpy.context  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from rclpy.experimental import EventsExecutor  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
+import rclpy
+import rclpy.context
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 
-from mems_control.config.files import load_scenario, resolve_scenario  # noqa: E402
-from mems_control.ros.runtime import close_ros  # noqa: E402
-from mems_control.numerics.setpoints import Reference  # noqa: E402
+from mems_control.config.files import load_scenario, resolve_scenario
+from mems_control.ros.runtime import close_ros
+from mems_control.numerics.setpoints import Reference
 
 pytestmark = pytest.mark.faults
 

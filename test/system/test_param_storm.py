@@ -1,6 +1,7 @@
-"""Parameters under load (issue #6): a storm of valid and invalid `set_parameters` /
-`set_parameters_atomically` service calls during a lockstep closed-loop run, and the audit of
-every node's parameter declarations.
+"""Parameters under load, and the audit of every node's parameter declarations.
+
+Under load: a storm of valid and invalid `set_parameters` / `set_parameters_atomically`
+service calls during a lockstep closed-loop run.
 
 Storm: the VdP–Duffing default (config/vdp_duffing.yaml) runs 20 time units; every 0.25 time
 units a client node sends one request drawn with a fixed seed from valid changes (ρ in
@@ -48,8 +49,10 @@ def set_parameters(session, client, node, params, atomic=False):
 
 
 def requests(session, rng):
-    """One request: (node, [Parameter], atomic, valid, words one of which the reason of a
-    refusal must contain)."""
+    """Draw one request: (node, [Parameter], atomic, valid, words).
+
+    The reason of a refusal must contain one of the words.
+    """
     from rclpy.parameter import Parameter as P
     kind = rng.integers(0, 16)
     if kind == 0:
@@ -203,9 +206,11 @@ def declared_nodes():
 
 @pytest.mark.parametrize('label,factory', declared_nodes(), ids=[n for n, _ in declared_nodes()])
 def test_every_parameter_is_declared_with_a_descriptor(label, factory):
-    """Each declared parameter (as `ros2 param describe` shows it): a description; numeric
-    ones a range (or a reason in UNBOUNDED); dimension-fixing ones read-only; undeclared
-    names refused."""
+    """Each declared parameter (as `ros2 param describe` shows it) has a description.
+
+    Numeric ones have a range (or a reason in UNBOUNDED); dimension-fixing ones are
+    read-only; undeclared names are refused.
+    """
     import rclpy
     import rclpy.context
     from rcl_interfaces.msg import ParameterType

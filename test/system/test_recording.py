@@ -39,7 +39,7 @@ def _counted(publish, counts, topic):
 
 @pytest.fixture(scope='module')
 def recorded(tmp_path_factory):
-    """A recorded lockstep run: (run folder, live metrics, collector arrays, published counts)."""
+    """Record a lockstep run: (run folder, live metrics, collector arrays, published counts)."""
     run_dir = tmp_path_factory.mktemp('hinf')
     params = prepare_params('vdp_duffing', duration=DURATION, overrides=DENSE_DIAGNOSTICS)
     published = {}
@@ -219,7 +219,7 @@ def test_replay_refuses_bad_parameters(recorded, capsys):
 
 @pytest.fixture(scope='module')
 def lqr_run(tmp_path_factory):
-    """The same scenario under LQR through `run_closed_loop` (bag and figures included)."""
+    """Run the same scenario under LQR through `run_closed_loop` (bag and figures included)."""
     lqr_dir = tmp_path_factory.mktemp('lqr')
     params = prepare_params('vdp_duffing', duration=DURATION,
                             overrides=['controller.method=lqr', *DENSE_DIAGNOSTICS])
@@ -316,7 +316,7 @@ def _wait_count(bag, proc, count, wall=20.0):
 
 
 def _check_prefix(bag, at_least):
-    """The bag reads with rosbags; its messages are the first ones published, in order."""
+    """Check the bag reads with rosbags; its messages are the first ones published, in order."""
     from rosbags.typesys import Stores, get_typestore
     store = get_typestore(Stores.ROS2_JAZZY)
     counts, msgs = _read_all(bag)
@@ -381,7 +381,7 @@ def test_sigterm_closes_the_bag_completely(tmp_path, storage, node_process, ros_
 
 # -- bad input ----------------------------------------------------------------------------------
 def _partial_bag(path):
-    """A valid bag with only a measurement topic."""
+    """Write a valid bag with only a measurement topic."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
     store = get_typestore(Stores.ROS2_JAZZY)
