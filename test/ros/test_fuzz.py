@@ -1,5 +1,7 @@
-"""Fuzzing the loop nodes' inputs (issue #6): random and adversarial messages, as message
-objects and as raw CDR bytes (the loop subscriptions are raw, parsed by `fast_io`).
+"""Fuzzing the loop nodes' inputs with random and adversarial messages.
+
+The messages go as message objects and as raw CDR bytes (the loop subscriptions are raw,
+parsed by `fast_io`).
 
 Each node runs in-process on an EventsExecutor; a tester node publishes one message at a time
 and spins until the node's subscription callback has been entered for it, so the order of
@@ -9,7 +11,7 @@ deliveries is the order of sending. Properties, per delivered message and per ex
 * it is either accepted or rejected with exactly one reason (one count of `rejections`);
   the reasons that depend only on the message (malformed, size, names, non_finite) are the
   ones its content calls for, judged with rclpy's deserializer and the rules of
-  `ros_io.read_joint_state` (DESIGN.md §5); stamp reasons fall only on well-formed messages
+  `ros_io.read_joint_state`; stamp reasons fall only on well-formed messages
   and agree with the stamps accepted before (no stamp gate behind an accepted stamp);
 * accepted messages produce what they should: one command (and setpoint) per accepted
   estimate, one estimate per processed measurement, one plant step per command answering the
@@ -28,24 +30,24 @@ import sys
 import time
 from unittest import mock
 
-import pytest  # noqa: E402
-import rclpy  # noqa: E402
-import rclpy.context  # noqa: E402
-from builtin_interfaces.msg import Time  # noqa: E402
-from hypothesis import HealthCheck, Phase, given, settings, strategies as st  # noqa: E402
-from rclpy.experimental import EventsExecutor  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
-from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
+import pytest
+import rclpy
+import rclpy.context
+from builtin_interfaces.msg import Time
+from hypothesis import HealthCheck, Phase, given, settings, strategies as st
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 
-from mems_control.loop.clock_follower import FUTURE_PERIODS  # noqa: E402
-from mems_control.ros.controller_node import ControllerNode  # noqa: E402
-from mems_control.ros.estimator_node import EstimatorNode  # noqa: E402
-from mems_control.ros import fast_io  # noqa: E402
-from mems_control.ros.plant_node import PlantNode  # noqa: E402
+from mems_control.loop.clock_follower import FUTURE_PERIODS
+from mems_control.ros.controller_node import ControllerNode
+from mems_control.ros.estimator_node import EstimatorNode
+from mems_control.ros import fast_io
+from mems_control.ros.plant_node import PlantNode
 
 # hostile inputs on purpose: huge finite commands, states and samples overflow the plant's and
 # the filters' arithmetic (the run ends or the input is refused, as asserted)
@@ -115,9 +117,12 @@ def clock(sec, nanosec):
 
 
 def structural_reason(msg, names, field):
-    """The rejection a message's content calls for (None: well formed), from the rules of
-    DESIGN.md §5: arrays as long as the names, exactly the expected names (any order, no
-    repeat), finite values; first a stamp before 0 or with nanosec ≥ 1e9 is malformed."""
+    """Return the rejection a message's content calls for (None: well formed).
+
+    The rules of `ros_io.read_joint_state`: arrays as long as the names, exactly the expected
+    names (any order, no repeat), finite values; first a stamp before 0 or with nanosec ≥ 1e9
+    is malformed.
+    """
     if msg.header.stamp.sec < 0 or msg.header.stamp.nanosec >= NS:
         return 'malformed'
     values = list(getattr(msg, field))
@@ -132,7 +137,7 @@ def structural_reason(msg, names, field):
 
 
 def as_message(payload, msg_type):
-    """The message rclpy sees in `payload` (bytes are deserialized; None if they do not)."""
+    """Return the message rclpy sees in `payload` (bytes are deserialized; None if they fail)."""
     if not isinstance(payload, bytes):
         return payload
     try:
@@ -146,7 +151,7 @@ def as_message(payload, msg_type):
 # --------------------------------------------------------------------------------------------
 
 def probe(node):
-    """The node's counters a delivery may change besides its rejections."""
+    """Return the node's counters a delivery may change besides its rejections."""
     pending = getattr(node, 'pending', None)
     return {'finished': bool(getattr(node, 'finished', False)),
             'pending': None if pending is None else ('meas' if pending[1] is not None
@@ -157,8 +162,11 @@ def probe(node):
 
 
 class Delivery:
-    """One message as the node's callback saw it: its reason (None: accepted), the slice
-    `outputs[start:end]` the callback published, the node's `probe` before and after."""
+    """One message as the node's callback saw it.
+
+    Its reason (None: accepted), the slice `outputs[start:end]` the callback published, the
+    node's `probe` before and after.
+    """
 
     def __init__(self, topic, payload, reason, start, end, before, after):
         self.topic, self.payload, self.reason = topic, payload, reason
@@ -166,8 +174,11 @@ class Delivery:
 
 
 class Harness:
-    """A context, an executor, a tester node (publishers on the inputs, a listener on the
-    outputs) and the node under test, rebuilt by `new_node()` for every example."""
+    """A context, an executor, a tester node and the node under test.
+
+    The tester node has publishers on the inputs and a listener on the outputs; the node
+    under test is rebuilt by `new_node()` for every example.
+    """
 
     def __init__(self, kind):
         self.kind = kind
@@ -264,9 +275,11 @@ class Harness:
             self.ex.spin_once(timeout_sec=0.005)
 
     def send(self, topic, payload):
-        """Publish one message (object or bytes) and spin until the node's callback has run
-        for it; bytes that a plain (not raw) subscription cannot deserialize never reach the
-        node (rclpy drops them): for those, spin a little and check nothing arrived."""
+        """Publish one message (object or bytes) and spin until the node's callback has run.
+
+        Bytes that a plain (not raw) subscription cannot deserialize never reach the node
+        (rclpy drops them): for those, spin a little and check nothing arrived.
+        """
         n = len(self.deliveries)
         self.pubs[topic].publish(payload)
         sub = self.subs[topic]
@@ -274,7 +287,8 @@ class Harness:
         if isinstance(payload, bytes) and not sub.raw and as_message(payload, msg_type) is None:
             for _ in range(5):
                 self.ex.spin_once(timeout_sec=0.002)
-            assert len(self.deliveries) == n, f'undeserializable bytes reached the {topic} callback'
+            assert len(self.deliveries) == n, (
+                f'undeserializable bytes reached the {topic} callback')
             return None
         self.spin_until(lambda: len(self.deliveries) > n, f'{topic} message never delivered')
         assert len(self.deliveries) == n + 1
@@ -294,8 +308,11 @@ class Harness:
 
 @pytest.fixture
 def harnesses():
-    """harnesses(kind): the harness of `kind`, one at a time (any other is closed first:
-    all contexts share the test's ROS domain, so two harnesses would hear each other)."""
+    """Yield `get(kind)`, which gives the harness of `kind`, one at a time.
+
+    Any other is closed first: all contexts share the test's ROS domain, so two harnesses
+    would hear each other.
+    """
     made = {}
 
     def get(kind):
@@ -314,7 +331,7 @@ def harnesses():
 # --------------------------------------------------------------------------------------------
 
 def check_example(h):
-    """The properties every example (and every adversarial list) must satisfy."""
+    """Check the properties every example (and every adversarial list) must satisfy."""
     assert not h.errors, h.errors
     for d in h.deliveries:
         if d.topic == '/clock':
@@ -364,7 +381,7 @@ def produced(h, d, topic):
 
 
 def well_formed(h, d):
-    """The delivered JointState (None if malformed or not well formed)."""
+    """Return the delivered JointState (None if malformed or not well formed)."""
     msg = as_message(d.payload, JointState)
     if msg is None or structural_reason(msg, *INPUTS[h.kind][d.topic]) is not None:
         return None
@@ -397,10 +414,12 @@ def check_plant(h):
 
 
 class Clock_:
-    """The /clock as a node follows it: the latest accepted stamp, its positive increments
-    (the node's period is one of them), resets when it goes back; a tick far ahead refused
-    (`future`) and held: the next tick past it confirms the jump (the increments start
-    anew), one behind it drops it."""
+    """The /clock as a node follows it.
+
+    The latest accepted stamp, its positive increments (the node's period is one of them),
+    resets when it goes back; a tick far ahead refused (`future`) and held: the next tick past
+    it confirms the jump (the increments start anew), one behind it drops it.
+    """
 
     def __init__(self):
         self.latest = None
@@ -435,8 +454,11 @@ class Clock_:
         return back
 
     def future(self, s, strict=True):
-        """s more than FUTURE_PERIODS periods after the latest tick, whichever increment is the period
-        (`strict`: even for the smallest, else: even for the largest)."""
+        """Tell whether s is more than FUTURE_PERIODS periods after the latest tick.
+
+        Whichever increment is the period (`strict`: even for the smallest, else: even for the
+        largest).
+        """
         if not self.increments:
             return False
         period = min(self.increments) if strict else max(self.increments)
@@ -444,9 +466,12 @@ class Clock_:
 
 
 def check_gate(d, s, clk, behind, accepted_after):
-    """A stamp reason agrees with the history: a duplicate repeats a stamp the gate may hold
-    (`behind`, with the initial −1), a stale one lies behind one of them, 'future' only past
-    the latest /clock + 2 periods; an accepted stamp lies after `accepted_after`."""
+    """Check that a stamp reason agrees with the history.
+
+    A duplicate repeats a stamp the gate may hold (`behind`, with the initial −1), a stale one
+    lies behind one of them, 'future' only past the latest /clock + 2 periods; an accepted
+    stamp lies after `accepted_after`.
+    """
     if d.reason == 'duplicate':
         assert s in behind, (s, sorted(behind))
     elif d.reason == 'stale':
@@ -459,10 +484,13 @@ def check_gate(d, s, clk, behind, accepted_after):
 
 
 def check_estimator(h):
-    """Measurements: stamps consistent with the history (the gate: the newest sample
-    processed or pending, a measurement's or a /clock tick's); every accepted measurement is
-    published once as an estimate with its stamp, or is counted as failed, or still pending,
-    or was dropped by a /clock reset."""
+    """Check the estimator's measurements against the history.
+
+    Stamps consistent with the history (the gate: the newest sample processed or pending, a
+    measurement's or a /clock tick's); every accepted measurement is published once as an
+    estimate with its stamp, or is counted as failed, or still pending, or was dropped by a
+    /clock reset.
+    """
     clk = Clock_()
     behind, published, accepted, kept = {-1}, {-1}, set(), None
     n_accepted = n_published = 0         # accepted measurements, estimates with their stamps
@@ -575,8 +603,11 @@ def names_for(draw, names):
 
 @st.composite
 def stamps(draw, base, answer=None):
-    """(sec, nanosec): mostly the next tick after `base` (or `answer`, the stamp a node waits
-    for), else a duplicate, an older one, zero, negative, far future, max int32, random."""
+    """Draw (sec, nanosec): mostly the next tick after `base` (or `answer`).
+
+    `answer` is the stamp a node waits for; else a duplicate, an older one, zero, negative,
+    far future, max int32, random.
+    """
     kind = draw(st.integers(0, 11))
     if kind <= 4:
         return split_ns(answer if answer is not None else base + PERIOD)
@@ -597,8 +628,11 @@ def stamps(draw, base, answer=None):
 
 @st.composite
 def mutated(draw, data):
-    """Serialized bytes broken: truncated, overwritten, a length field set huge, another
-    encapsulation, trailing bytes, or plain random bytes."""
+    """Draw serialized bytes broken.
+
+    Truncated, overwritten, a length field set huge, another encapsulation, trailing bytes, or
+    plain random bytes.
+    """
     kind = draw(st.integers(0, 6))
     if kind == 0:
         return data[:draw(st.integers(0, len(data) - 1))]
@@ -620,9 +654,12 @@ def mutated(draw, data):
 
 @st.composite
 def joint_state_input(draw, names, field, base, answer=None):
-    """A JointState for an input expecting `names` in `field`, as a message object, as its
-    own serialized bytes, or as broken bytes; half of them clean (the expected names,
-    moderate values, the next stamp), so that the node also does its work."""
+    """Draw a JointState for an input expecting `names` in `field`.
+
+    As a message object, as its own serialized bytes, or as broken bytes; half of them clean
+    (the expected names, moderate values, the next stamp), so that the node also does its
+    work.
+    """
     if draw(st.booleans()):
         values = draw(st.lists(MODERATE, min_size=len(names), max_size=len(names)))
         sec, nsec = split_ns(answer if answer is not None else base + PERIOD)
@@ -651,8 +688,11 @@ def joint_state_input(draw, names, field, base, answer=None):
 
 @st.composite
 def clock_input(draw, base):
-    """A /clock message: the next tick mostly; same, backwards (a restarted plant), far
-    future; sometimes broken bytes."""
+    """Draw a /clock message.
+
+    The next tick mostly; same, backwards (a restarted plant), far future; sometimes broken
+    bytes.
+    """
     kind = draw(st.integers(0, 9))
     if kind <= 5:
         sec, nsec = split_ns(base + PERIOD)
@@ -727,16 +767,21 @@ def test_fuzzed_inputs_never_crash_and_are_all_accounted_for(harnesses, kind):
 # --------------------------------------------------------------------------------------------
 
 def broken(msg):
-    """Serialized `msg` broken four ways (each 'malformed'): empty, cut short, its name count
-    set to 2³²−1, an unknown encapsulation over garbage."""
+    """Return serialized `msg` broken four ways (each 'malformed').
+
+    Empty, cut short, its name count set to 2³²−1, an unknown encapsulation over garbage.
+    """
     data = serialize_message(msg)
     return [b'', data[:len(data) // 2], data[:20] + struct.pack('<I', 0xFFFFFFFF) + data[24:],
             b'\xff\xff\xff\xff' + b'\xa5' * 40]
 
 
 def worst_cases(names, field, t, older, future):
-    """(payload, reason) for an input expecting `names` in `field`; `t` is a stamp the node
-    accepts, `older` one behind it, `future` one too far ahead (None: no such check)."""
+    """Return (payload, reason) pairs for an input expecting `names` in `field`.
+
+    `t` is a stamp the node accepts, `older` one behind it, `future` one too far ahead (None:
+    no such check).
+    """
     n = len(names)
     js = joint_state
     good = [0.5] * n
@@ -819,9 +864,12 @@ def test_worst_case_measurements_and_commands_to_the_estimator(harnesses):
 
 
 def test_far_ahead_clock_tick_is_held_until_the_next_tick(harnesses):
-    """A stray far-future /clock (one bad stamp) is refused as `future` and dropped when the
+    """A far-ahead /clock tick is held until the next tick.
+
+    A stray far-future /clock (one bad stamp) is refused as `future` and dropped when the
     next real tick comes behind it: no reset, the loop goes on. A real jump ahead is taken
-    at the tick that follows it, with the period measured anew."""
+    at the tick that follows it, with the period measured anew.
+    """
     for kind, topic, names in (('estimator', '/measurement', ('x1', 'x3')),
                                ('controller', '/state_estimate', STATE_NAMES)):
         h = harnesses(kind)
@@ -843,9 +891,12 @@ def test_far_ahead_clock_tick_is_held_until_the_next_tick(harnesses):
 
 
 def test_worst_case_clock_ticks(harnesses):
-    """/clock to the estimator and the controller: repeated → duplicate; negative second,
-    nanosec ≥ 1e9 and broken bytes → malformed; going back → a reset (no rejection); a
-    measurement/estimate more than FUTURE_PERIODS periods after the latest tick → future."""
+    """Worst-case /clock ticks to the estimator and the controller.
+
+    Repeated → duplicate; negative second, nanosec ≥ 1e9 and broken bytes → malformed; going
+    back → a reset (no rejection); a measurement/estimate more than FUTURE_PERIODS periods
+    after the latest tick → future.
+    """
     for kind, topic, names in (('estimator', '/measurement', ('x1', 'x3')),
                                ('controller', '/state_estimate', STATE_NAMES)):
         h = harnesses(kind)
@@ -873,8 +924,11 @@ def test_worst_case_clock_ticks(harnesses):
 
 
 def test_run_collector_ignores_bad_messages():
-    """`mems run`'s collector skips (and counts) what it cannot read instead of raising out
-    of its callback: broken bytes and a stamp with nanosec = 1e9; a good row is kept."""
+    """`mems run`'s collector skips (and counts) what it cannot read.
+
+    Instead of raising out of its callback: broken bytes and a stamp with nanosec = 1e9; a
+    good row is kept.
+    """
     from mems_control.ros.collector import RunCollector
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx)
