@@ -70,7 +70,10 @@ def compose(template, name, *signatures, **parts):
     if _numba is None:
         plain.py_func = plain
         return plain
-    compiled = _numba.njit(list(signatures), cache=True, nogil=True)(bind(parts))
+    # error_model 'numpy': x/0 gives inf (the callers check finiteness) instead of raising,
+    # which frees loop-invariant divisions to be hoisted
+    compiled = _numba.njit(list(signatures), cache=True, nogil=True,
+                           error_model='numpy')(bind(parts))
     compiled.py_func = plain
     return compiled
 

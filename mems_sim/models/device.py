@@ -4,10 +4,6 @@ import numpy as np
 from mems_sim.jit import pick
 
 
-def _floats(v):
-    return tuple(v.tolist()) if isinstance(v, np.ndarray) else tuple(map(float, v))
-
-
 class DeviceModel:
     """ẋ = f(x) + g(τ) u (6.8)/(6.85), every path from one `ModelEquations` (`equations`).
 
@@ -63,6 +59,7 @@ class DeviceModel:
         """
         has_d = d is not None
         x, ok = pick(self.equations.rk4)(
-            float(t), _floats(x), float(u), float(dt), int(substeps),
-            _floats(d) if has_d else (0.0,) * self.n, has_d, self._c, bool(contact))
+            float(t), np.asarray(x, dtype=float), float(u), float(dt), int(substeps),
+            np.asarray(d, dtype=float) if has_d else np.zeros(self.n), has_d, self._c,
+            bool(contact))
         return x if ok else None

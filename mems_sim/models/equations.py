@@ -120,6 +120,16 @@ def microactuator_contact(x):
 
 # ---------------------------------------------------------------- RK4 over one period
 @kernel()
+def _load3(a):
+    return float(a[0]), float(a[1]), float(a[2])
+
+
+@kernel()
+def _load4(a):
+    return float(a[0]), float(a[1]), float(a[2]), float(a[3])
+
+
+@kernel()
 def _axpy3(x, a, k):
     return x[0] + a * k[0], x[1] + a * k[1], x[2] + a * k[2]
 
@@ -162,20 +172,22 @@ def _finite(x):
     return True
 
 
-_TUPLE_OPS = {3: {'axpy': _axpy3, 'add': _add3, 'combine': _combine3},
-              4: {'axpy': _axpy4, 'add': _add4, 'combine': _combine4}}
+_TUPLE_OPS = {3: {'load': _load3, 'axpy': _axpy3, 'add': _add3, 'combine': _combine3},
+              4: {'load': _load4, 'axpy': _axpy4, 'add': _add4, 'combine': _combine4}}
 
 
 def _rk4_period(t, x, u, dt, substeps, d, has_d, c, contact):
     """`substeps` classical RK4 steps of ẋ = rhs(x, input_term(τ, u, c), c) (+ d) over dt.
 
     u is held; `rhs`, `input_term`, `stop` and the tuple operations are bound by
-    `rk4_period`. The operations and their order are those of
-    `mems_sim.integrate.rk4_integrate` on the model's numpy `rhs` (+ d), so the result is
-    bit-identical to it. Returns (x, ok); ok is False at the first sub-step that is not
-    finite or, with `contact`, where `stop(x)` holds: the caller then redoes the period on
-    the generic path, which reports the event.
+    `rk4_period`; x and d (arrays) are read as float tuples. The operations and their order
+    are those of `mems_sim.integrate.rk4_integrate` on the model's numpy `rhs` (+ d), so the
+    result is bit-identical to it. Returns (x, ok); ok is False at the first sub-step that
+    is not finite or, with `contact`, where `stop(x)` holds: the caller then redoes the
+    period on the generic path, which reports the event.
     """
+    x = load(x)                                       # noqa: F821
+    d = load(d)                                       # noqa: F821
     h = dt / substeps
     hh = 0.5 * h
     h6 = h / 6.0
@@ -205,11 +217,12 @@ def _rk4_period(t, x, u, dt, substeps, d, has_d, c, contact):
 def rk4_period(name, n, rhs, input_term, coefficient_type, stop=no_contact):
     """Build the RK4-period kernel `name` of an n-state model from its rhs and input term.
 
-    Called as kernel(t, x, u, dt, substeps, d, has_d, c, contact) with x and d n-tuples and
-    c the model's coefficients (`coefficient_type`, a numba type string); returns (x, ok).
+    Called as kernel(t, x, u, dt, substeps, d, has_d, c, contact) with x and d float arrays
+    of n (arrays: the cheapest arguments to pass) and c the model's coefficients
+    (`coefficient_type`, a numba type string); returns (x as a tuple, ok).
     """
-    s = _STATE[n]
-    signature = (f'Tuple(({s}, boolean))(float64, {s}, float64, float64, int64, {s}, boolean, '
+    s, a = _STATE[n], 'float64[:]'
+    signature = (f'Tuple(({s}, boolean))(float64, {a}, float64, float64, int64, {a}, boolean, '
                  f'{coefficient_type}, boolean)')
     return compose(_rk4_period, name, signature, rhs=rhs, input_term=input_term, stop=stop,
                    _finite=_finite, **_TUPLE_OPS[n])

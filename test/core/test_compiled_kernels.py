@@ -50,9 +50,9 @@ def test_vdp_duffing_rk4_kernel_bit_identical_to_plain_python():
         d = rng.normal(0, 0.3, 4)
         c = (-0.5, 1.21, float(rng.uniform(0.2, 1.5)), -0.3, float(rng.uniform(0.1, 2.0)),
              bool(i % 3 == 0), 0.7)
-        args = (float(rng.uniform(0, 50)), tuple(x.tolist()), float(rng.uniform(-40, 40)),
-                float(rng.choice([0.01, 0.003, 0.2])), int(rng.integers(1, 12)),
-                tuple(d.tolist()), bool(i % 2), c, False)
+        args = (float(rng.uniform(0, 50)), x, float(rng.uniform(-40, 40)),
+                float(rng.choice([0.01, 0.003, 0.2])), int(rng.integers(1, 12)), d, bool(i % 2),
+                c, False)
         try:
             ref = k.py_func(*args)
         except OverflowError:           # Python's float ** raises where the kernel gives inf
@@ -71,11 +71,11 @@ def test_microactuator_rk4_kernel_bit_identical_to_plain_python():
     rng = np.random.default_rng(12)
     stopped = 0
     for i in range(3000):
-        args = (float(rng.uniform(0, 10)), (float(rng.uniform(0.2, 0.99)),
-                float(rng.uniform(-1, 3)), float(rng.uniform(0, 2.5))), float(rng.uniform(0, 4)),
-                float(rng.choice([0.01, 0.2])), int(rng.integers(1, 12)),
-                tuple(rng.normal(0, 0.1, 3).tolist()), bool(i % 2),
-                (float(-2.0 * rng.uniform(0, 3)), float(rng.uniform(0.1, 3))), bool(i % 3))
+        x = np.array([rng.uniform(0.2, 0.99), rng.uniform(-1, 3), rng.uniform(0, 2.5)])
+        args = (float(rng.uniform(0, 10)), x, float(rng.uniform(0, 4)),
+                float(rng.choice([0.01, 0.2])), int(rng.integers(1, 12)), rng.normal(0, 0.1, 3),
+                bool(i % 2), (float(-2.0 * rng.uniform(0, 3)), float(rng.uniform(0.1, 3))),
+                bool(i % 3))
         ref, got = k.py_func(*args), k(*args)
         assert got == ref, (args, got, ref)
         stopped += not ref[1]
