@@ -107,8 +107,10 @@ class ReferenceFilter:
                       else np.asarray(state, dtype=float).copy())
 
     def restart(self):
-        """Back to the initial state (y0, 0, 0) at the constructor's t0; without one the next
-        `advance_to` fixes t0."""
+        """Go back to the initial state (y0, 0, 0) at the constructor's t0.
+
+        Without a t0 the next `advance_to` fixes it.
+        """
         self.t = self._t0
         self.state = np.array([self.y0, 0.0, 0.0])
 
@@ -124,8 +126,10 @@ class ReferenceFilter:
         self._last_delta, self._last_disc = None, None
 
     def set_schedule(self, schedule):
-        """Replace the schedule (e.g. a runtime parameter change); the state is kept, so the
-        reference stays smooth."""
+        """Replace the schedule (e.g. a runtime parameter change).
+
+        The state is kept, so the reference stays smooth.
+        """
         if not isinstance(schedule, Staircase):
             raise TypeError('schedule must be a Staircase')
         self.schedule = schedule
@@ -192,7 +196,10 @@ class ReferenceFilter:
 
 
 def reference_from_params(levels, step_time, bandwidth=1.0, y0=0.0, t0=0.0):
-    """The config layer's constructor: `staircase.levels`, `staircase.step_time`,
-    `staircase.bandwidth`, `staircase.y0` → a fresh ReferenceFilter."""
+    """Build a fresh ReferenceFilter from the config layer's values.
+
+    The values: `staircase.levels`, `staircase.step_time`, `staircase.bandwidth`,
+    `staircase.y0`.
+    """
     return ReferenceFilter(Staircase.uniform(levels, step_time, t0=t0), bandwidth=bandwidth,
                            y0=y0)

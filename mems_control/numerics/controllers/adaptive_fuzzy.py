@@ -46,7 +46,8 @@ an element-wise floor θ_g ≥ g_min (then ĝ = θ_gᵀφ ≥ g_min since φ ≥
 
 Deviations from the chapter, and why
 ------------------------------------
-1. Sign of Kᵀe: (6.34) has +Kᵀe, (6.35)/(6.39)-(6.40) −Kᵀê; the minus is right (DESIGN §3.3).
+1. Sign of Kᵀe: (6.34) has +Kᵀe, (6.35)/(6.39)-(6.40) −Kᵀê; the minus is right: it gives the
+   Hurwitz tracking error dynamics e‴ + k3 ë + k2 ė + k1 e = 0 of (6.31).
 2. Sign of the adaptation laws. With ẽ' = (A − K_oCᵀ)ẽ + B(u_c + w) and
    w = (f − f̂) + (g − ĝ)u (6.45), V̇ contains ẽᵀP2B w = −ẽᵀP2B(θ̃_fᵀφ + θ̃_gᵀφ u); it is
    cancelled by θ̇_f = +γ1 ẽᵀP2B φ, θ̇_g = +γ2 ẽᵀP2B φ u. The chapter's minus in (6.66)–(6.67)
@@ -161,11 +162,11 @@ def _solve_p2(K_o, Q2, r, rho):
 
 
 class AdaptiveFuzzyController:
-    """Adaptive neurofuzzy output-feedback controller; protocol `compute(t, x_hat) -> u`,
-    attribute `last_setpoint` ([x_d, v_d, q_d]). See the module docstring for the law.
+    """Adaptive neurofuzzy output-feedback controller (the law is in the module docstring).
 
-    `reference` is the controller's own ReferenceFilter; `K`, `K_o` must equal the observer's
-    (checked by `attach`). Node defaults: `mems_control.config.actuator_methods`.
+    Protocol `compute(t, x_hat) -> u`, attribute `last_setpoint` ([x_d, v_d, q_d]). `reference`
+    is the controller's own ReferenceFilter; `K`, `K_o` must equal the observer's (checked by
+    `attach`). Node defaults: `mems_control.config.actuator_methods`.
     """
 
     def __init__(self, reference, K, K_o, r=0.1, rho=1.0, Q1=1.0, Q2=1.0,
@@ -260,7 +261,7 @@ class AdaptiveFuzzyController:
         self._ub_gain = -(P2B[0] / float(P2B @ P2B)) * (self.K_o @ self.P1)   # row on ê
 
     def reset(self):
-        """Initial weights and counters; the own reference filter restarts too."""
+        """Reset the weights and counters; the own reference filter restarts too."""
         self.reference.restart()
         self.theta_f = self.theta_f0.copy()
         self.theta_g = np.maximum(self.theta_g0, self.g_min)
@@ -288,8 +289,10 @@ class AdaptiveFuzzyController:
 
     # -- helpers -----------------------------------------------------------------------------
     def _weights(self):
-        """(weight of ẽ1 in u_a, weight of ẽ1 in the laws): corrected |p_1n|, |p_1n|;
-        literal chapter signs p_1n, −p_1n (deviation 3)."""
+        """Return (weight of ẽ1 in u_a, weight of ẽ1 in the laws).
+
+        Corrected: |p_1n| and |p_1n|; with the literal chapter signs: p_1n and −p_1n (deviation 3).
+        """
         if self.literal_signs:
             return self.p1n, -self.p1n
         return abs(self.p1n), abs(self.p1n)
@@ -325,8 +328,11 @@ class AdaptiveFuzzyController:
 
     # -- protocol ----------------------------------------------------------------------------
     def compute(self, t, x_hat):
-        """u for the estimate `x_hat`: the 5-vector of ESTIMATE_NAMES, or [x, v, q] with an
-        attached observer (or a nominal zeta_hat). Never NaN, always in [0, u_max]."""
+        """Return the command u for the estimate `x_hat`: never NaN, always in [0, u_max].
+
+        `x_hat` is the 5-vector of ESTIMATE_NAMES, or [x, v, q] with an attached observer (or a
+        nominal zeta_hat).
+        """
         est = np.asarray(x_hat, dtype=float).ravel()
         if est.size == len(ESTIMATE_NAMES):
             z = est[[0, 1, 3]]
@@ -355,7 +361,7 @@ class AdaptiveFuzzyController:
         return self.compute_flat(t, z, e1, x_guard=x_guard)
 
     def compute_flat(self, t, z_hat, e1_tilde, x_guard=None):
-        """The control law on the flat estimate ẑ = (ŷ, ẏ̂, ÿ̂) and the innovation ẽ1."""
+        """Apply the control law to the flat estimate ẑ = (ŷ, ẏ̂, ÿ̂) and the innovation ẽ1."""
         t = float(t)
         self.counts['ticks'] += 1
         if self.solve_each_tick:
@@ -416,9 +422,11 @@ class AdaptiveFuzzyController:
         return self.slew.limit(t, u, 0.0, self.u_max)
 
     def external_command(self, t, u):
-        """A command the law did not compute (the node's safe state), through the same bounds
-        [0, u_max] and slew limit, recorded as the last output. No adaptation step spans the
-        interval: the law was not in control."""
+        """Apply a command the law did not compute (the node's safe state); return it limited.
+
+        It goes through the same bounds [0, u_max] and slew limit and is recorded as the last
+        output. No adaptation step spans the interval: the law was not in control.
+        """
         self._theta_dot = None
         return self._out(self._limit(t, float(u)), 'external')
 
@@ -431,7 +439,7 @@ class AdaptiveFuzzyController:
         return u
 
     def diagnostics(self):
-        """Dict for /diagnostics: weights, approximator outputs, u_c parts, counts, solver."""
+        """Return the /diagnostics dict: weights, approximator outputs, u_c parts, counts."""
         d = {'theta_f_norm': float(np.linalg.norm(self.theta_f)),
              'theta_g_norm': float(np.linalg.norm(self.theta_g)),
              'theta_g_min': float(np.min(self.theta_g)),

@@ -12,9 +12,12 @@ SAFE_MODES = ('zero', 'hold')
 
 
 class SlewRateLimit:
-    """|u_k − u_{k−1}| ≤ rate·(t_k − t_{k−1}) on consecutive commands (rate 0: off), then the
-    hard bounds [lo, hi] (which win if a runtime change of u_max left u_{k−1} outside them).
-    `limited` counts the commands it changed."""
+    """Slew-rate limit, then hard bounds, on consecutive commands.
+
+    |u_k − u_{k−1}| ≤ rate·(t_k − t_{k−1}) (rate 0: off), then the hard bounds [lo, hi] (which
+    win if a runtime change of u_max left u_{k−1} outside them). `limited` counts the commands
+    it changed.
+    """
 
     def __init__(self, rate=0.0):
         self.rate = self.check_rate(rate)
@@ -47,8 +50,11 @@ class SlewRateLimit:
 
 
 def safe_value(mode, u_last, t, t_last, decay):
-    """The safe command at time t: 0 ('zero'), or u_last·exp(−(t − t_last)/τ) ('hold'), u_last
-    the last command computed from an estimate, t_last that estimate's stamp, τ = decay."""
+    """Return the safe command at time t: 0 ('zero') or the decaying last command ('hold').
+
+    'hold' is u_last·exp(−(t − t_last)/τ): u_last the last command computed from an estimate,
+    t_last that estimate's stamp, τ = decay.
+    """
     if mode == 'zero':
         return 0.0
     return float(u_last) * math.exp(-(t - t_last) / decay)

@@ -32,9 +32,12 @@ import numpy as np
 
 
 class TSFuzzyBasis:
-    """Grid of Gaussian sets: `centers[i]` are the set centers of variable i, `spreads[i]` the
-    spread σ of its sets (a scalar per variable, or one per set). Rules enumerate all
-    combinations (itertools.product order, last variable fastest)."""
+    """Grid of Gaussian fuzzy sets, one rule per combination of sets.
+
+    `centers[i]` are the set centers of variable i, `spreads[i]` the spread σ of its sets (a
+    scalar per variable, or one per set). Rules enumerate all combinations (itertools.product
+    order, last variable fastest).
+    """
 
     def __init__(self, centers, spreads):
         centers = [np.asarray(c, dtype=float).ravel() for c in centers]
@@ -69,10 +72,11 @@ class TSFuzzyBasis:
         return [-0.5 * ((zi - c) / s) ** 2 for zi, c, s in zip(zl, self.centers, self.spreads)]
 
     def __call__(self, z):
-        """Normalized firing strengths φ(z) ∈ R^L (L = n_rules), φ ≥ 0, Σφ = 1 (6.48).
+        """Return the normalized firing strengths φ(z) ∈ R^L (L = n_rules), φ ≥ 0, Σφ = 1 (6.48).
 
         The rule exponents are the outer sum of the per-variable exponents (the rule grid in
-        `rule_index` order, last variable fastest)."""
+        `rule_index` order, last variable fastest).
+        """
         logs = self.memberships(z)
         expo = logs[0]
         for lg in logs[1:]:
@@ -100,7 +104,8 @@ def project_ball(theta, theta_dot, bound):
     """Projection operator of (6.66)–(6.67) for ‖θ‖ ≤ bound: returns (θ̇_projected, active).
 
     Active when ‖θ‖ ≥ bound and the update points outwards (θᵀθ̇ > 0): the radial component
-    θθᵀθ̇/‖θ‖² is removed."""
+    θθᵀθ̇/‖θ‖² is removed.
+    """
     theta = np.asarray(theta, dtype=float)
     theta_dot = np.asarray(theta_dot, dtype=float)
     nrm2 = float(theta @ theta)

@@ -57,8 +57,10 @@ class HInfController:
         self.solve_time = 0.0
 
     def reset(self):
-        """Back to the initial state (a restarted plant): no last valid P, no warm start, no
-        previous command. Counters and parameters kept."""
+        """Go back to the initial state (a restarted plant).
+
+        No last valid P, no warm start, no previous command; counters and parameters are kept.
+        """
         self.P = None                 # last valid Riccati solution
         self.u_prev = 0.0
         self.last_x = None
@@ -86,8 +88,8 @@ class HInfController:
 
         B is taken at the carrier's peak (|cos ντ| = 1): between the zeros of the carrier that
         is the bound a ρ must clear to be feasible at all. Bisected with the per-tick solver,
-        the final bracket verified with scipy (`riccati.rho_min(..., fast=True)`); `pace` is
-        called before each solve.
+        the final bracket verified with scipy (`riccati.rho_min.rho_min` with `fast=True`);
+        `pace` is called before each solve.
         """
         if x_hat is None:
             x_hat = self.last_x if self.last_x is not None else np.zeros(self.model.n)
@@ -130,9 +132,12 @@ class HInfController:
         return u
 
     def external_command(self, t, u):
-        """A command the law did not compute (the node's safe state), through the same
-        saturation and slew limit, recorded as the last applied. The Riccati warm start is
-        dropped: the next solve starts cold at wherever the estimate is by then."""
+        """Apply a command the law did not compute (the node's safe state); return it limited.
+
+        It goes through the same saturation and slew limit and is recorded as the last applied. The
+        Riccati warm start is dropped: the next solve starts cold at wherever the estimate is by
+        then.
+        """
         u = self.slew.limit(t, min(max(float(u), -self.u_max), self.u_max), -self.u_max,
                             self.u_max)
         self.u_prev = u

@@ -4,8 +4,6 @@
 YAML files / the estimator node's `method` parameter. Every estimator follows the protocol of
 `mems_control.loop.closed_loop`: ``step(t, y, u_prev) -> x_hat`` and ``diagnostics() -> dict``.
 """
-import importlib
-import importlib.util
 
 
 def _hinf_kf():
@@ -19,22 +17,10 @@ def _ekf():
 
 
 def _flatness_observer():
-    # Written separately (mems_control/estimators/flatness_observer.py, (6.43)–(6.44)) and
-    # imported lazily, only if the module exists. It needs the controller's reference and
-    # gains, not a model: if the module defines `make_observer(model, measured, Ts, **params)`
-    # that is used; otherwise `FlatnessObserver(**params)` (reference, K, K_o, zeta_hat, z0).
-    name = 'mems_control.numerics.estimators.flatness_observer'
-    if importlib.util.find_spec(name) is None:
-        raise ValueError("method 'flatness_observer' is not available: "
-                         f'module {name} is not installed')
-    module = importlib.import_module(name)
-    factory = getattr(module, 'make_observer', None)
-    if factory is not None:
-        return factory
-    cls = getattr(module, 'FlatnessObserver', None)
-    if cls is None:
-        raise ValueError(f'{name} defines neither make_observer nor FlatnessObserver')
-    return lambda model, measured, Ts, **params: cls(**params)
+    # The observer (6.43)–(6.44) needs the controller's reference and gains, not a model:
+    # `FlatnessObserver(**params)` (reference, K, K_o, zeta_hat, z0).
+    from mems_control.numerics.estimators.flatness_observer import FlatnessObserver
+    return lambda model, measured, Ts, **params: FlatnessObserver(**params)
 
 
 # method name -> function returning the class (lazy: nothing imported until used).

@@ -73,8 +73,10 @@ def _char_poly(poles):
 
 
 def feedback_gain(poles):
-    """K = [k1, k2, k3] with Kᵀ e = k1 e + k2 ė + k3 ë and eig(A − B Kᵀ) = poles, i.e.
-    e‴ + k3 ë + k2 ė + k1 e = 0 is Hurwitz (6.31)."""
+    """Return K = [k1, k2, k3] with eig(A − B Kᵀ) = poles (6.31).
+
+    Kᵀ e = k1 e + k2 ė + k3 ë, so e‴ + k3 ë + k2 ė + k1 e = 0 is Hurwitz.
+    """
     c = _char_poly(poles)
     return np.array([c[3], c[2], c[1]])
 
@@ -124,8 +126,10 @@ class FlatnessObserver:
         self.reset()
 
     def set_params(self, K=None, K_o=None, zeta_hat=None):
-        """Validate and set K, K_o, ζ̂ (all or nothing; None keeps the current value). K must
-        stay equal to the controller's (the node layer sets both from `gains.*`)."""
+        """Validate and set K, K_o, ζ̂ (all or nothing; None keeps the current value).
+
+        K must stay equal to the controller's (the node layer sets both from `gains.*`).
+        """
         K = self.K if K is None else _vector3('K', K)
         K_o = self.K_o if K_o is None else _vector3('K_o', K_o)
         if np.any(np.linalg.eigvals(A_CHAIN - np.outer(K_o, C_CHAIN)).real >= 0.0):
@@ -139,7 +143,7 @@ class FlatnessObserver:
         self._cache = {}
 
     def reset(self):
-        """Initial state; the own reference filter restarts too (t0 = next sample time)."""
+        """Reset the state; the own reference filter restarts too (t0 = next sample time)."""
         self.reference.restart()
         self.t = None
         self.z_hat = np.zeros(3) if self.z0 is None else self.z0.copy()
@@ -153,14 +157,16 @@ class FlatnessObserver:
 
     # -- equations ---------------------------------------------------------------------------
     def _disc(self, delta, inject):
-        """Exact discretization over Δ of the joint linear system X = [ẑ; s] (s the reference
-        filter state) with inputs w = [r, u_c, y] held:
+        """Discretize exactly over Δ the joint linear system X = [ẑ; s], inputs held.
+
+        s is the reference filter state, the inputs w = [r, u_c, y]:
 
             ẑ' = (A − BKᵀ − K_oCᵀ) ẑ + B (a_rᵀ + Kᵀ) s + B ω³ r + B u_c + K_o y
             s' = A_r s + b_r r
 
         (y_d‴ = a_rᵀ s + ω³ r, z_d = s); without a sample (inject False) the K_o terms drop.
-        Returns the rows of ẑ: (Φ_z (3×6), Γ_z (3×3))."""
+        Returns the rows of ẑ: (Φ_z (3×6), Γ_z (3×3)).
+        """
         key = (round(delta, 12), inject, self.reference.bandwidth)
         hit = self._cache.get(key)
         if hit is None:
@@ -207,9 +213,11 @@ class FlatnessObserver:
 
     # -- protocol ----------------------------------------------------------------------------
     def step(self, t, y, u_prev=None, u_c=None):
-        """Advance to sample time t, take the sample y (array of 1, or None) and return
-        x̂ = [ẑ1, ẑ2, q̂]. `u_prev` is ignored (see module docstring); `u_c` optionally adds the
-        controller's robust term to the chain input over the next period."""
+        """Advance to sample time t, take the sample y and return x̂ = [ẑ1, ẑ2, q̂].
+
+        `y` is an array of 1, or None. `u_prev` is ignored (see the module docstring); `u_c`
+        optionally adds the controller's robust term to the chain input over the next period.
+        """
         t = float(t)
         y_val = None
         if y is not None:

@@ -1,6 +1,6 @@
 """Discrete-time H-infinity Kalman filter on the per-tick linearization (6.124)–(6.125).
 
-Measurement update (6.124) and time update (6.125), DESIGN.md §3.2::
+Measurement update (6.124) and time update (6.125)::
 
     D(k)     = [I − θ W P⁻(k) + Cᵀ R⁻¹ C P⁻(k)]⁻¹
     K(k)     = P⁻(k) D(k) Cᵀ R⁻¹
@@ -52,7 +52,7 @@ TRANSITIONS = ('rk4', 'expm')
 
 # ----------------------------------------------------------------------------- helpers
 def selection(model, measured):
-    """(indices, C) for the measured state names; C is the m×n selection matrix."""
+    """Return (indices, C) for the measured state names; C is the m×n selection matrix."""
     measured, idx = measured_indices(model, measured)
     idx = np.array(idx)
     C = np.zeros((len(idx), len(model.state_names)))
@@ -81,7 +81,7 @@ _EYES = {}
 
 
 def _eye(n):
-    """A cached, read-only identity (the hot path builds no new one each step)."""
+    """Return a cached, read-only identity (the hot path builds no new one each step)."""
     eye = _EYES.get(n)
     if eye is None:
         eye = _EYES[n] = np.eye(n)
@@ -102,7 +102,7 @@ def propagate(model, t0, x, u, Ts, substeps):
 
 
 def check_y(y, m):
-    """y as a finite float vector of size m, or ValueError."""
+    """Return y as a finite float vector of size m, or raise ValueError."""
     if type(y) is np.ndarray and y.shape == (m,) and y.dtype == np.float64:
         # what the nodes pass (the reader's array): checked as floats, ~6x cheaper
         if all(map(math.isfinite, y.tolist())):
@@ -324,8 +324,11 @@ class HInfinityKalmanFilter(_FilterBase):
         return np.linalg.cholesky((V * w) @ V.T)
 
     def _time_update(self, t, u):
-        """(6.125) from the stored posterior over [t − Ts, t] with u held (the covariance by
-        `hinf_kf_kernels.covariance_time_update` when compiled kernels are enabled)."""
+        """Do the time update (6.125) from the stored posterior over [t − Ts, t] with u held.
+
+        The covariance by `hinf_kf_kernels.covariance_time_update` when compiled kernels are
+        enabled.
+        """
         x, P = self._x, self._P
         x_new, ok = propagate(self.model, t - self.Ts, x, u, self.Ts, self.substeps)
         if jit.ENABLED and self.transition == 'rk4':
@@ -375,11 +378,13 @@ class HInfinityKalmanFilter(_FilterBase):
         return x_prior + K @ innov, P
 
     def predict_ahead(self, t, u_prev):
-        """The time update (6.125) of the next `step(t, ·, u_prev)`, done now: a real-time
-        node calls it once the command is known, so that when the measurement comes only
-        the measurement update is left. `step` takes it if nothing changed in between (the
+        """Do now the time update (6.125) of the next `step(t, ·, u_prev)`.
+
+        A real-time node calls it once the command is known, so that when the measurement comes
+        only the measurement update is left. `step` takes it if nothing changed in between (the
         same t and u_prev, posterior, Q, model, Ts, substeps), else it is redone there; the
-        result is the same either way, bit for bit."""
+        result is the same either way, bit for bit.
+        """
         t, u = check_scalar('t', t), check_scalar('u_prev', u_prev)
         if not self._started:
             return
@@ -390,7 +395,7 @@ class HInfinityKalmanFilter(_FilterBase):
         self.nonfinite_events = events         # counted when `step` takes it
 
     def _prior_ahead(self, t, u):
-        """The prior `predict_ahead` made for (t, u), if still valid; None otherwise."""
+        """Return the prior `predict_ahead` made for (t, u) if still valid, else None."""
         ahead, self._ahead = self._ahead, None
         if ahead is None:
             return None
@@ -402,8 +407,10 @@ class HInfinityKalmanFilter(_FilterBase):
         return None
 
     def step(self, t, y, u_prev):
-        """One tick: time update (6.125) with u_prev, then measurement update (6.124) with y
-        (None: missing sample). Returns a copy of x̂(k). ValueError on a bad y, state kept."""
+        """Do one tick: time update (6.125) with u_prev, then measurement update (6.124) with y.
+
+        y None: a missing sample. Returns a copy of x̂(k). ValueError on a bad y, the state kept.
+        """
         t, y, u = self._check_inputs(t, y, u_prev)
         if self._started:
             x_prior, P_prior = self._prior_ahead(t, u) or self._time_update(t, u)

@@ -1,6 +1,7 @@
-"""The H∞ Kalman filter's covariance time update (6.125) and measurement update (6.124),
-compiled (numba, `mems_sim.jit`): the counterparts of `HInfinityKalmanFilter._time_update`'s
-covariance part and `_measurement_update` for the usual tick (a sample, P⁻ and N positive
+"""The H∞ Kalman filter's covariance updates (6.124)–(6.125), compiled (numba, `mems_sim.jit`).
+
+They are the counterparts of `HInfinityKalmanFilter._time_update`'s covariance part (6.125)
+and of `_measurement_update` (6.124) for the usual tick (a sample, P⁻ and N positive
 definite); every other case returns ok = False and the caller takes the reference path.
 
 Same formulas and factorizations as the numpy/LAPACK path (Φ = T4(A h)^substeps by repeated
