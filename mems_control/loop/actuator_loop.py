@@ -10,6 +10,8 @@ import time
 import numpy as np
 
 from mems_control.loop.closed_loop import run_loop
+from mems_control.loop.metrics import staircase_from_values
+from mems_control.loop.metrics import step_metrics as metrics_step_metrics
 from mems_control.numerics.controllers.adaptive_fuzzy import _solve_p2
 from mems_control.numerics.controllers.fuzzy import TSFuzzyBasis
 from mems_control.numerics.estimators.flatness_observer import (A_CHAIN, B_CHAIN, C_CHAIN,
@@ -19,35 +21,17 @@ from mems_sim.models.microactuator import Microactuator
 
 
 def step_metrics(out, levels, step_time, y0=0.0):
-    """Return the per-step metrics of a run over a staircase.
+    """Return the per-step metrics of a run over a uniform staircase (`metrics.step_metrics`).
 
     Steady RMS of x − y_d over the second half of each step, relative overshoot
     max(sign(Δ)(x − level))/|Δ| (≥ 0) over the step, absolute overshoot.
     """
-    t, x, xd = out['t'], out['x'][:, 0], out['x_d'][:, 0]
-    steps = []
-    prev = y0
-    for i, lev in enumerate(levels):
-        t0, t1 = i * step_time, (i + 1) * step_time
-        m_all = (t >= t0 - 1e-9) & (t < t1 - 1e-9)
-        m_ss = (t >= t0 + 0.5 * step_time - 1e-9) & (t < t1 - 1e-9)
-        delta = lev - prev
-        sgn = 1.0 if delta >= 0.0 else -1.0
-        rec = {'level': float(lev), 'complete': bool(m_ss.any() and t[-1] >= t1 - 2e-3)}
-        if m_ss.any():
-            e = x[m_ss] - xd[m_ss]
-            rec['steady_rms'] = float(np.sqrt(np.mean(e * e)))
-        else:
-            rec['steady_rms'] = float('nan')
-        if m_all.any() and abs(delta) > 0.0:
-            exc = max(0.0, float(np.max(sgn * (x[m_all] - lev))))
-            rec['overshoot_abs'] = exc
-            rec['overshoot'] = exc / abs(delta)
-        else:
-            rec['overshoot_abs'] = rec['overshoot'] = 0.0
-        steps.append(rec)
-        prev = lev
-    return steps
+    spec = staircase_from_values({'staircase.levels': list(levels),
+                                  'staircase.step_time': step_time, 'staircase.y0': y0})
+    if spec is None:        # a single level: one step over [0, step_time)
+        spec = {'times': [0.0], 'levels': [float(levels[0])], 'end': float(step_time),
+                'y0': float(y0)}
+    return metrics_step_metrics(out['t'], out['x'][:, 0], out['x_d'][:, 0], spec)
 
 
 def run_staircase(sim, obs, ctl, steps, levels, step_time, y0=0.0):

@@ -1,5 +1,7 @@
-"""Run metrics from per-tick arrays: RMS errors over the second half, etc."""
+"""Run metrics from per-tick arrays: RMS errors over the second half, per-step figures, etc."""
 import numpy as np
+
+WINDOW = 'second half'      # the window of the run-wide RMS figures
 
 
 def second_half_rms(err, t):
@@ -10,15 +12,82 @@ def second_half_rms(err, t):
     return np.sqrt(np.nanmean(e * e, axis=0))
 
 
+def staircase_of(controller):
+    """Return the staircase spec of a controller's reference, None if it has no staircase.
+
+    The spec is {'times', 'levels', 'end', 'y0'} of a `reference_filter.Staircase` of two or
+    more levels (the microactuator's `staircase.*` values); `step_metrics` takes it.
+    """
+    ref = getattr(controller, 'reference', None)
+    sched = getattr(ref, 'schedule', None)
+    times, levels = getattr(sched, 'times', None), getattr(sched, 'levels', None)
+    if times is None or levels is None or len(levels) < 2:
+        return None
+    return {'times': [float(v) for v in times], 'levels': [float(v) for v in levels],
+            'end': float(sched.end_time), 'y0': float(getattr(ref, 'y0', 0.0))}
+
+
+def staircase_from_values(values):
+    """Return the staircase spec of a node's `staircase.*` parameter values, else None."""
+    levels, step = values.get('staircase.levels'), values.get('staircase.step_time')
+    if not levels or len(levels) < 2 or not step:
+        return None
+    step = float(step)
+    return {'times': [i * step for i in range(len(levels))],
+            'levels': [float(v) for v in levels], 'end': len(levels) * step,
+            'y0': float(values.get('staircase.y0') or 0.0)}
+
+
+def step_metrics(t, y, y_d, staircase):
+    """Return the per-step figures of an output y tracking a staircase, one dict per step.
+
+    Step i spans [times[i], times[i+1]) (the last until `end`). `steady_rms`: RMS of y − y_d
+    over the second half of the step (NaN if the run did not get there); with
+    Δ = level − previous level (`y0` before the first step), `overshoot_abs` =
+    max(0, max sign(Δ)(y − level)) over the step and `overshoot` = overshoot_abs / |Δ|
+    (0 when Δ = 0); `complete`: the run reached the step's last sample.
+    """
+    t = np.asarray(t, dtype=float)
+    y, y_d = np.asarray(y, dtype=float), np.asarray(y_d, dtype=float)
+    times, levels = list(staircase['times']), list(staircase['levels'])
+    ends = times[1:] + [staircase['end']]
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    eps = 1e-9
+    steps, prev = [], float(staircase.get('y0', 0.0))
+    for t0, t1, lev in zip(times, ends, levels):
+        m_all = (t >= t0 - eps) & (t < t1 - eps)
+        m_ss = (t >= t0 + 0.5 * (t1 - t0) - eps) & (t < t1 - eps)
+        delta = lev - prev
+        rec = {'level': float(lev), 'start': float(t0), 'end': float(t1),
+               'complete': bool(m_ss.any() and t[-1] >= t1 - dt - 1e-6)}
+        e = y[m_ss] - y_d[m_ss]
+        rec['steady_rms'] = float(np.sqrt(np.mean(e * e))) if e.size else float('nan')
+        if m_all.any() and delta != 0.0:
+            sgn = 1.0 if delta > 0.0 else -1.0
+            exc = max(0.0, float(np.max(sgn * (y[m_all] - lev))))
+            rec['overshoot_abs'], rec['overshoot'] = exc, exc / abs(delta)
+        else:
+            rec['overshoot_abs'] = rec['overshoot'] = 0.0
+        steps.append(rec)
+        prev = lev
+    return steps
+
+
 def run_metrics(names, t, x, x_hat, x_d, u, infeasible_ticks=0, rejected_inputs=0,
-                contact=False, extra=None):
-    """metrics.json content for one run; arrays are ticks × n (u: ticks)."""
+                contact=False, extra=None, measured=None, staircase=None):
+    """metrics.json content for one run; arrays are ticks × n (u: ticks).
+
+    `measured`: the measured state names (listed as 'measured'); `staircase`: a spec as
+    `staircase_of` returns, which adds 'steps' (`step_metrics` of the first state against
+    its setpoint).
+    """
     if len(t) == 0:
         raise ValueError('no ticks recorded: nothing to compute metrics from')
     track = second_half_rms(np.asarray(x) - np.asarray(x_d), t)
     est = second_half_rms(np.asarray(x) - np.asarray(x_hat), t)
     u = np.asarray(u, dtype=float)
     out = {
+        'rms_window': WINDOW,
         'rms_tracking_error': {nm: float(v) for nm, v in zip(names, track)},
         'rms_estimation_error': {nm: float(v) for nm, v in zip(names, est)},
         'max_abs_voltage': float(np.nanmax(np.abs(u))) if u.size else 0.0,
@@ -29,6 +98,10 @@ def run_metrics(names, t, x, x_hat, x_d, u, infeasible_ticks=0, rejected_inputs=
         'contact': bool(contact),
         'finite': bool(np.all(np.isfinite(x)) and np.all(np.isfinite(u))),
     }
+    if measured is not None:
+        out['measured'] = [str(nm) for nm in measured]
+    if staircase:
+        out['steps'] = step_metrics(t, np.asarray(x)[:, 0], np.asarray(x_d)[:, 0], staircase)
     if extra:
         out.update(extra)
     return out

@@ -12,7 +12,7 @@ import time
 
 from mems_control.config.factories import loop_objects
 from mems_control.loop.closed_loop import run_loop
-from mems_control.loop.metrics import json_values, run_metrics
+from mems_control.loop.metrics import json_values, run_metrics, staircase_of
 
 
 def run_offline(params):
@@ -26,7 +26,7 @@ def run_offline(params):
         sim.model.state_names, out['t'], out['x'], out['x_hat'], out['x_d'], out['u'],
         infeasible_ticks=getattr(ctrl, 'infeasible_ticks', 0),
         rejected_inputs=getattr(est, 'rejected_inputs', 0),
-        contact=out['stop'] == 'contact',
+        contact=out['stop'] == 'contact', measured=sim.measured, staircase=staircase_of(ctrl),
         extra={'stop_reason': out['stop'] or 'duration', 'command_misses': 0,
                'missing_commands': 0,
                'estimator_diagnostics': json_values(est.diagnostics()),

@@ -17,7 +17,7 @@ import time
 import yaml
 
 from mems_control.config.files import load_scenario, set_parameter
-from mems_control.loop.metrics import json_values, run_metrics
+from mems_control.loop.metrics import json_values, run_metrics, staircase_of
 
 NODES = ('plant', 'estimator', 'controller')
 BAG_DIR = 'bag'       # the run folder's rosbag2 bag
@@ -206,6 +206,7 @@ class LoopSession:
             data['u'], infeasible_ticks=getattr(ctrl, 'infeasible_ticks', 0),
             rejected_inputs=rejected,
             contact=plant.finish_reason == 'contact',
+            measured=plant.sim.measured, staircase=staircase_of(ctrl),
             extra={'stop_reason': 'interrupted' if interrupted else plant.finish_reason,
                    'command_misses': plant.misses,
                    'missing_commands': estimator.missing_commands,

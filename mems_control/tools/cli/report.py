@@ -7,20 +7,12 @@ the loop topics) or an .mcap/.db3 file. The metrics are `run_metrics` on the arr
 goes to --out, else to the run folder around the bag, else beside the bag.
 """
 from mems_control.tools.report import write_report
+from mems_control.tools.summary import format_summary
 
 
 def format_metrics(metrics):
     """Format the metrics of a recorded run as a small table."""
-    names = list(metrics['rms_tracking_error'])
-    lines = ['', f'{"state":<8}{"RMS tracking":>14}{"RMS estimation":>16}']
-    for nm in names:
-        lines.append(f'{nm:<8}{metrics["rms_tracking_error"][nm]:>14.5f}'
-                     f'{metrics["rms_estimation_error"][nm]:>16.5f}')
-    lines += ['', f'ticks {metrics["ticks"]}  max |V| {metrics["max_abs_voltage"]:.4g}  '
-              f'infeasible ticks {metrics["infeasible_ticks"]}  rejected inputs '
-              f'{metrics["rejected_inputs"]}  contact {metrics["contact"]}  '
-              f'stop: {metrics.get("stop_reason")}']
-    return '\n'.join(lines)
+    return format_summary(metrics)
 
 
 def cmd_report(args):

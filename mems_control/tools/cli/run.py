@@ -9,6 +9,7 @@ import sys
 import time
 
 from mems_control.tools.session import prepare_params, run_closed_loop, run_offline_to
+from mems_control.tools.summary import format_summary
 
 
 class Progress:
@@ -34,24 +35,6 @@ class Progress:
         """End the bar's line."""
         if self.enabled:
             self.stream.write('\n')
-
-
-def format_summary(metrics, out_dir=None):
-    """Format the metrics of a run as a small table."""
-    names = list(metrics['rms_tracking_error'])
-    lines = ['', f'{"state":<8}{"RMS tracking":>14}{"RMS estimation":>16}']
-    for nm in names:
-        lines.append(f'{nm:<8}{metrics["rms_tracking_error"][nm]:>14.5f}'
-                     f'{metrics["rms_estimation_error"][nm]:>16.5f}')
-    lines += ['',
-              f'ticks {metrics["ticks"]}  max |V| {metrics["max_abs_voltage"]:.4g}  '
-              f'infeasible ticks {metrics["infeasible_ticks"]}  rejected inputs '
-              f'{metrics["rejected_inputs"]}  contact {metrics["contact"]}',
-              f'stop: {metrics["stop_reason"]}  mode: {metrics["mode"]}  '
-              f'{metrics["steps_per_second"] or 0:.0f} steps/s']
-    if out_dir:
-        lines.append(f'run folder: {out_dir}')
-    return '\n'.join(lines)
 
 
 def cmd_run(args):
