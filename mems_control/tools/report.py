@@ -3,11 +3,16 @@
 From a `mems_control.tools.bag_io.RunData`:
 
 * `states`: each state over normalized time τ, true value blue, setpoint red, estimate green
-  (the chapter's colours);
+  (the chapter's colours); the microactuator's deflection with the pull-in line x = 1/3 and
+  the contact guard (the deflection at which the controller cuts the command; contact at 1);
 * `control`: the control input u (in carrier mode also the applied voltage V = u cos ντ);
-* `estimation_error`: x − x̂ of the states that are not measured;
-* `riccati`: the controller's Riccati solve time and ρ_min (with ρ) over τ, from the
-  /diagnostics status values 'solve_time_us', 'rho_min', 'rho'.
+* `estimation_error`: x − x̂ of the states that are not measured, over the whole run and
+  over its second half on its own scale;
+* `riccati`: the controller's Riccati solve time, ρ_min (with ρ) and the infeasible ticks of
+  (6.111) over τ, from the /diagnostics status values 'solve_time_us', 'rho_min', 'rho',
+  'infeasible_ticks' (one value per /diagnostics sample: the figure says how many);
+* `adaptation`: the adaptive controller's ĝ, ‖θ_f‖ and ‖θ_g‖ (6.66)–(6.67) over τ, from the
+  values 'g_hat', 'theta_f_norm', 'theta_g_norm' (those present).
 
 and for `mems compare` the same quantities of several runs overlaid. Figures are
 `matplotlib.figure.Figure` objects on an Agg canvas (no pyplot, no global backend): build them,
@@ -73,6 +78,33 @@ def _title(run, what):
     return f'{what} — {os.path.basename(os.path.dirname(run.bag)) or run.bag}'
 
 
+PULL_IN = 1.0 / 3.0     # the microactuator's pull-in deflection (static stability limit)
+
+
+def _is_microactuator(run):
+    model = run.param('plant', 'model') or run.param('controller', 'model')
+    return model == 'microactuator' or (model is None and tuple(run.names) == ('x', 'v', 'q'))
+
+
+def contact_guard(run):
+    """Return the deflection at which the run's controller cuts the command (contact at 1)."""
+    value = run.param('controller', 'contact_guard')
+    if value is None:
+        from mems_control.config.actuator_methods import controller_specs
+        value = next(p.default for p in controller_specs() if p.name == 'contact_guard')
+    return float(value)
+
+
+def _deflection_lines(run, ax):
+    """Pull-in x = 1/3 and the contact guard on the microactuator's deflection panel."""
+    ax.axhline(PULL_IN, color='tab:gray', linestyle=':', linewidth=1.2,
+               label='pull-in x = 1/3')
+    guard = contact_guard(run)
+    ax.axhline(guard, color='black', linestyle='-.', linewidth=1.0,
+               label=f'contact guard x = {guard:g} (command cut; contact at x = 1)')
+    ax.legend(loc='lower right', fontsize=8)
+
+
 def states_figure(run):
     """Each state with its setpoint and its estimate (Fig. 6.11–6.19 style)."""
     rows, cols = _grid(len(run.names))
@@ -90,6 +122,8 @@ def states_figure(run):
     for ax in axes[-cols:]:
         ax.set_xlabel(TAU)
     shared_legend(fig, axes[0])
+    if _is_microactuator(run) and 'x' in run.names:
+        _deflection_lines(run, axes[run.names.index('x')])
     fig.suptitle(_title(run, 'State, setpoint and estimate'))
     return fig
 
@@ -111,57 +145,170 @@ def control_figure(run):
     return fig
 
 
+def second_half(t):
+    """Mask of the samples in the second half of the run (t ≥ (t0 + t_end)/2)."""
+    t = np.asarray(t, dtype=float)
+    if t.size == 0:
+        return np.zeros(0, dtype=bool)
+    return t >= 0.5 * (t[0] + t[-1])
+
+
+def padded_range(values, pad=0.08):
+    """(lo, hi) of the finite values with `pad` of their span either side (None if none)."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return None
+    lo, hi = float(np.min(v)), float(np.max(v))
+    span = hi - lo if hi > lo else max(abs(hi), 1e-12)
+    return lo - pad * span, hi + pad * span
+
+
 def estimation_error_figure(run):
-    """Plot the estimation error x − x̂ of the unmeasured states."""
+    """Plot the estimation error x − x̂ of the unmeasured states: whole run, second half.
+
+    The right-hand panels show the second half on their own y-scale (set by that half alone),
+    where the start-up transient of the left-hand panels would hide the steady error.
+    """
     idx = run.unmeasured()
-    fig, axes = new_figure(len(idx), 1)
-    for ax, i in zip(axes, idx):
+    fig, axes = new_figure(len(idx), 2, sharex=False)
+    late = second_half(run.t)
+    for row, i in enumerate(idx):
+        whole, half = axes[2 * row], axes[2 * row + 1]
         nm = run.names[i]
         err = run.x[:, i] - run.x_hat[:, i]
-        ax.plot(run.t, err, color=ESTIMATE, label=f'{tex(nm)} − {tex(nm, hat=True)}', **LINE)
-        ax.axhline(0.0, color='black', linewidth=0.6)
-        ax.set_ylabel(f'{tex(nm)} − {tex(nm, hat=True)} (normalized)')
-        ax.set_title(f'{nm}: RMS estimation error (2nd half) {_second_half_rms(err, run.t):.3g}',
-                     fontsize=9)
-        ax.grid(alpha=0.3)
-        ax.legend(loc='upper right', fontsize=8)
+        label = f'{tex(nm)} − {tex(nm, hat=True)}'
+        if late.any():
+            whole.axvspan(run.t[late][0], run.t[late][-1], color='tab:gray', alpha=0.12,
+                          linewidth=0, label='second half (right)')
+        for ax, m in ((whole, slice(None)), (half, late)):
+            ax.plot(run.t[m], err[m], color=ESTIMATE, label=label, **LINE)
+            ax.axhline(0.0, color='black', linewidth=0.6)
+            ax.grid(alpha=0.3)
+        whole.set_ylabel(f'{label} (normalized)')
+        whole.set_title(f'{nm}: whole run (max |error| {np.nanmax(np.abs(err)):.3g})',
+                        fontsize=9)
+        half.set_title(f'{nm}: second half, own scale: RMS {_second_half_rms(err, run.t):.3g}',
+                       fontsize=9)
+        lim = padded_range(err[late])
+        if lim is not None:
+            half.set_ylim(*lim)
+        if late.any():
+            half.set_xlim(run.t[late][0], run.t[late][-1])
+    axes[-2].set_xlabel(TAU)
     axes[-1].set_xlabel(TAU)
     fig.suptitle(_title(run, 'Estimation error of the unmeasured states'))
     return fig
 
 
+def _sampling(ts):
+    """Describe a /diagnostics series' sampling: 'N samples, one per ≈Δ τ'."""
+    if ts.size > 1:
+        return f'{ts.size} samples, one per ≈{float(np.median(np.diff(ts))):.3g} τ'
+    return f'{ts.size} sample' + ('s' if ts.size != 1 else '')
+
+
+def _marker(n):
+    return {'marker': 'o', 'markersize': 3} if n <= 60 else {}
+
+
 def riccati_figure(run):
-    """Riccati solve time and ρ_min over τ from /diagnostics; None without those values."""
+    """Riccati solve time, ρ_min and infeasible ticks over τ; None without those values.
+
+    The solve time is the last tick's before each /diagnostics sample, not every tick's; the
+    infeasible ticks are the controller's count (the last valid P kept at such a tick),
+    shaded on the ρ panel where the count grew between two samples.
+    """
     ts, solve = run.diag_series('solve_time_us', 'controller')
     ts, solve = ts[solve > 0], solve[solve > 0]          # 0: no tick solved yet
     tr, rho_min = run.diag_series('rho_min', 'controller')
     if ts.size == 0 and tr.size == 0:
         return None
     t_rho, rho = run.diag_series('rho', 'controller')
-    fig, (a1, a2) = new_figure(2, 1)
-    a1.plot(ts, solve, color='tab:orange', marker='o', markersize=3,
-            label='solve time of the last tick', **LINE)
-    a1.set_ylabel('Riccati solve time (µs)')
+    t_inf, infeasible = run.diag_series('infeasible_ticks', 'controller')
+    if infeasible.size and infeasible[0] > 0 and run.t.size and run.t[0] < t_inf[0]:
+        t_inf, infeasible = np.r_[run.t[0], t_inf], np.r_[0.0, infeasible]   # none at start
+    _, ticks = run.diag_series('ticks', 'controller')
+    n_inf = int(infeasible[-1]) if infeasible.size else None
+    n_ticks = int(ticks[-1]) if ticks.size else int(run.t.size)
+    fig, (a1, a2, a3) = new_figure(3, 1)
+    a1.plot(ts, solve, color='tab:orange', label='solve time of the tick before each sample',
+            **_marker(ts.size), **LINE)
+    a1.set_ylabel('solve time (µs)')
     if solve.size:
         a1.set_yscale('log')
-        a1.set_title(f'(6.111) solved at every tick: median {np.median(solve):.0f} µs, max '
-                     f'{np.max(solve):.0f} µs ({solve.size} /diagnostics samples)', fontsize=9)
-    a1.legend(loc='upper right', fontsize=8)
-    a2.plot(tr, rho_min, color='tab:red', marker='o', markersize=3, label='ρ_min (bisection)',
-            **LINE)
+        a1.set_title(f'Riccati solve (6.111): median {np.median(solve):.0f} µs, max '
+                     f'{np.max(solve):.0f} µs over {_sampling(ts)} (not every tick)',
+                     fontsize=9)
+    a1.legend(loc='best', fontsize=8)
+    ok = np.isfinite(rho_min)
+    a2.plot(tr[ok], rho_min[ok], color='tab:red', label='ρ_min (bisection)',
+            **_marker(int(ok.sum())), **LINE)
     if t_rho.size:
         a2.plot(t_rho, rho, color='black', linestyle='--', label='ρ (set)', **LINE)
-    a2.set_ylabel('attenuation level ρ (–)')
-    a2.set_xlabel(TAU)
-    a2.legend(loc='lower right', fontsize=8)
-    for ax in (a1, a2):
+    grew = np.flatnonzero(np.diff(infeasible) > 0) if infeasible.size > 1 else []
+    for k in grew:
+        a2.axvspan(t_inf[k], t_inf[k + 1], color='tab:red', alpha=0.15, linewidth=0,
+                   label='infeasible ticks in this interval' if k == grew[0] else None)
+    a2.set_ylabel('attenuation ρ (–)')
+    a2.set_title(f'ρ_min at the current operating point: {_sampling(tr[ok])}'
+                 + ('' if ok.all() else f' (first at τ = {tr[ok][0]:.3g})' if ok.any()
+                    else ' (none computed)'), fontsize=9)
+    a2.legend(loc='best', fontsize=8)
+    if t_inf.size:
+        a3.plot(t_inf, infeasible, color='tab:red', label='infeasible ticks (count so far)',
+                **_marker(t_inf.size), **LINE)
+        a3.legend(loc='upper left', fontsize=8)
+    a3.set_ylabel('infeasible ticks')
+    a3.set_xlabel(TAU)
+    if n_inf is None:
+        verdict = 'infeasible ticks not reported'
+    elif n_inf == 0:
+        verdict = f'(6.111) had its stabilizing solution at every tick: 0 of {n_ticks} infeasible'
+    else:
+        verdict = (f'(6.111) infeasible at {n_inf} of {n_ticks} ticks '
+                   f'({100.0 * n_inf / max(n_ticks, 1):.1f} %): the last valid P was kept')
+    a3.set_title(verdict, fontsize=9, color='tab:red' if n_inf else 'black')
+    a3.set_ylim(bottom=0.0, top=max(1.0, 1.05 * (n_inf or 0)))
+    for ax in (a1, a2, a3):
         ax.grid(alpha=0.3)
     fig.suptitle(_title(run, 'H-infinity Riccati solve'))
     return fig
 
 
+ADAPTATION = (('g_hat', 'ĝ (input gain estimate)', 'tab:purple'),
+              ('theta_f_norm', '‖θ_f‖', 'tab:brown'),
+              ('theta_g_norm', '‖θ_g‖', 'tab:olive'))
+
+
+def adaptation_figure(run):
+    """ĝ, ‖θ_f‖ and ‖θ_g‖ of the adaptive laws (6.66)–(6.67) over τ; None without them."""
+    series = [(key, label, colour, *run.diag_series(key, 'controller'))
+              for key, label, colour in ADAPTATION]
+    series = [s for s in series if s[3].size]
+    if not series:
+        return None
+    fig, axes = new_figure(len(series), 1)
+    for ax, (key, label, colour, t, v) in zip(axes, series):
+        ax.plot(t, v, color=colour, label=label, **_marker(t.size), **LINE)
+        if key == 'g_hat':
+            g_min = run.param('controller', 'g_min')
+            if g_min is not None:
+                ax.axhline(float(g_min), color='black', linestyle=':', linewidth=1.0,
+                           label=f'floor g_min = {float(g_min):g}')
+        ax.set_ylabel(label)
+        ax.set_title(f'{label}: {v[0]:.4g} at τ = {t[0]:.3g}, {v[-1]:.4g} at τ = {t[-1]:.3g} '
+                     f'({_sampling(t)})', fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(loc='upper right', fontsize=8)
+    axes[-1].set_xlabel(TAU)
+    fig.suptitle(_title(run, 'Adaptation of the neurofuzzy approximators'))
+    return fig
+
+
 FIGURES = {'states': states_figure, 'control': control_figure,
-           'estimation_error': estimation_error_figure, 'riccati': riccati_figure}
+           'estimation_error': estimation_error_figure, 'riccati': riccati_figure,
+           'adaptation': adaptation_figure}
 
 
 def build_figures(run):
@@ -235,12 +382,31 @@ def default_out_dir(bag_path):
     return (os.path.splitext(bag)[0] if os.path.isfile(bag) else bag.rstrip('/')) + '_report'
 
 
+def run_extras(run):
+    """Return the metrics a bag adds to `run_metrics`: 'measured' and, for a staircase, 'steps'.
+
+    The staircase is the controller's `staircase.*` parameters in the run's params.yaml.
+    """
+    from mems_control.config.files import node_parameters
+    from mems_control.loop.metrics import WINDOW, staircase_from_values, step_metrics
+    out = {'rms_window': WINDOW, 'measured': list(run.measured)}
+    try:
+        values = node_parameters(run.params, 'controller')[0] if run.params else {}
+    except (AttributeError, TypeError, KeyError):
+        values = {}
+    spec = staircase_from_values(values)
+    if spec and run.t.size:
+        out['steps'] = step_metrics(run.t, run.x[:, 0], run.x_d[:, 0], spec)
+    return out
+
+
 def write_report(source, out_dir=None, namespace=None):
     """Read the run of `source`, write bag_metrics.json and the PNGs; (metrics, paths)."""
     from mems_control.tools.bag_io import bag_metrics, find_bag, read_run
     bag = find_bag(source)
     run = read_run(bag, namespace)
     metrics = bag_metrics(run)
+    metrics.update(run_extras(run))
     out = out_dir or default_out_dir(bag)
     os.makedirs(out, exist_ok=True)
     path = os.path.join(out, BAG_METRICS)
