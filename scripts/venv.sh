@@ -22,5 +22,6 @@ pip_install() {  # quiet, without the registry mirror's "Location ... is ignored
 echo "setting up .venv (ROS 2 Jazzy wheels, test tools, mems_control) ..." >&2
 pip_install --upgrade pip
 pip_install -r requirements-dev.txt
-pip_install -e .
+# setuptools' 'Editable installation' warning box says nothing about this checkout
+PYTHONWARNINGS='ignore:Editable installation' pip_install -e .
 echo "$want" > "$stamp"
