@@ -25,6 +25,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- rosbags (bag writing/reading) has no rosdep key: pip install rosbags (README) -->
+  <!-- dask[distributed] (optional: the Dask engine of mems sweep): pip, requirements-dev.txt -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

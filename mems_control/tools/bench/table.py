@@ -155,6 +155,9 @@ def format_table(res):
         lines += _realtime_lines(res['realtime'])
     if 'soak' in res:
         lines += ['', format_soak(res['soak'])]
+    if res.get('sweep'):
+        from mems_control.tools.bench.sweep import sweep_lines
+        lines += sweep_lines(res['sweep'])
     lines += _target_lines(res['targets'])
     return '\n'.join(ln.rstrip() for ln in lines)
 
