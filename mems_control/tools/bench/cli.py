@@ -24,6 +24,8 @@ def add_arguments(parser):
     parser.add_argument('--repeats', type=int, default=3,
                         help='runs of the 1 kHz EventsExecutor configuration (default 3; the '
                         'targets take the median run)')
+    parser.add_argument('--no-sweep', action='store_true',
+                        help="skip the sweep's cases/s (serial, process pool, Dask)")
     parser.add_argument('--soak', type=float, default=0.0, metavar='SECONDS',
                         help='also a long 1 kHz realtime run sampling RSS (e.g. 300)')
     parser.add_argument('--reliable', action='store_true',
@@ -45,7 +47,8 @@ def cmd_bench(args):
     res = run_bench(quick=args.quick, realtime=not args.no_realtime, rates=tuple(args.rates),
                     seconds=args.seconds, soak=args.soak, reliable=args.reliable,
                     qos_depth=args.qos_depth, baseline_executor=args.baseline_executor,
-                    domain=args.domain, log=log, repeats=max(1, args.repeats))
+                    domain=args.domain, log=log, repeats=max(1, args.repeats),
+                    sweep=not getattr(args, 'no_sweep', False))
     print(format_table(res))
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as fh:

@@ -1,6 +1,7 @@
 """The `mems` command line.
 
-Subcommands: `mems run SCENARIO`, `report`, `replay`, `compare`, `bench`, `scenarios`.
+Subcommands: `mems run SCENARIO`, `report`, `replay`, `compare`, `bench`, `sweep`,
+`scenarios`.
 """
 import argparse
 import os
@@ -35,6 +36,9 @@ def build_parser():
     from mems_control.tools.bench.cli import add_arguments as add_bench_arguments
     add_bench_arguments(sub.add_parser('bench', help='benchmark table (Riccati, ticks, '
                                        'lockstep and realtime loops) beside the baselines'))
+    from mems_control.tools.sweep.cli import add_arguments as add_sweep_arguments
+    add_sweep_arguments(sub.add_parser('sweep', help='a scenario over a grid or a Monte '
+                                       'Carlo of its parameters: table, summary, figures'))
     return parser
 
 
@@ -75,6 +79,9 @@ def main(argv=None):
             import importlib
             module = importlib.import_module(f'mems_control.tools.cli.{args.command}')
             return getattr(module, f'cmd_{args.command}')(args)
+        if args.command == 'sweep':
+            from mems_control.tools.sweep.cli import cmd_sweep
+            return cmd_sweep(args, argv)
         if args.command == 'bench':
             from mems_control.tools.bench.cli import cmd_bench
             return cmd_bench(args)
