@@ -79,6 +79,17 @@ class Watchdog:
         self.answered_ns = t_ns
         return u, change
 
+    def inactive_command(self, t_ns):
+        """Return the safe command for sample t_ns of an inactive controller (None: answered)."""
+        if t_ns <= self.answered_ns:
+            return None
+        t = t_ns * 1e-9
+        t_last = t if self.last_estimate_ns is None else self.last_estimate_ns * 1e-9
+        u = self.controller.external_command(t, safe_value(
+            self.mode, self.u_law, t, t_last, self.decay))
+        self.answered_ns = t_ns
+        return u
+
     def reset(self):
         """Forget estimates and answers (the clock went back: a restarted plant).
 

@@ -6,7 +6,7 @@ Methods: `hinf` (6.96–6.112) and `lqr` (ρ = ∞, the baseline) for the couple
 `adaptive_fuzzy` (6.32–6.67) for the microactuator, which reads the flatness observer's
 estimate (`x v q y_ddot e1_tilde`) and never the plant's ζ or r_e.
 
-The node follows the plant's /clock; its watchdog (`loop.watchdog`, both methods) answers each
+The node follows the plant's `clock`; its watchdog (`loop.watchdog`, both methods) answers each
 tick with the safe command while no estimate comes for more than `watchdog_periods` periods;
 entering and leaving are announced on /diagnostics at once (level ERROR while safe, message
 `safe state: ...`). A /clock that goes back (a restarted plant) resets the controller (stamp
@@ -16,7 +16,13 @@ FUTURE_PERIODS periods after the latest /clock are rejected (`future`).
 Runtime parameters (`ros2 param set /controller rho 8.0`) take effect at the next tick; a
 value that cannot work is refused with the reason, e.g. ρ below ρ_min at the current
 operating point (computed by bisection at that moment, and every `rho_min_period` seconds
-off the hot path for /diagnostics: `loop.rho_min_worker`).
+off the hot path for /diagnostics: `loop.rho_min_worker`), every `rho_min_period` of
+simulated time in lockstep (`diagnostics_clock`).
+
+Lifecycle: configure builds the control law and its watchdog; a configured but inactive
+controller (deactivated, or `autostart` false) answers every clock tick with the safe command
+(`safe_mode`: 0, or the last command decaying), through the same saturation and slew limit,
+and never runs the law; cleanup drops the law (the next configure starts afresh).
 """
 import copy
 import time
@@ -27,12 +33,10 @@ from sensor_msgs.msg import JointState
 from mems_control.config import actuator_methods
 from mems_control.config.controller import (DEFAULT_METHOD, check_method,
                                             controller_from_values, controller_specs,
-                                            reference_from_values)
-from mems_control.config.models import model_from_values
+                                            update_hinf)
 from mems_control.loop.rho_min_worker import RhoMinWorker
+from mems_control.loop.sim_period import SimPeriod
 from mems_control.loop.watchdog import ENTERED, LEFT, Watchdog
-from mems_control.numerics.setpoints import FlatSetpoint
-from mems_control.numerics.weights import weight_matrix
 from mems_control.ros import fast_io
 from mems_control.ros.loop_node import ERROR, LoopNode, OK, WARN
 from mems_control.ros.runtime import main_for
@@ -53,6 +57,12 @@ class ControllerNode(LoopNode):
         self.ctrl = None
         self.method = check_method(self.model_name, self.override('method', DEFAULT_METHOD))
         self.adaptive = self.method == 'adaptive_fuzzy'
+        self.rho_worker = None if self.adaptive else RhoMinWorker(
+            lambda exc: self.log_throttled('warning', 'rho_min',
+                                           f'rho_min evaluation failed: {exc}', 10.0))
+        self.finish_init()
+
+    def configure_node(self):
         v = self.declare_params(controller_specs(self.model_name, self.method), self._apply)
         self.watchdog = Watchdog(self.ctrl, *watchdog_settings(v))
         self.state_names = MODELS[self.model_name].state_names
@@ -69,15 +79,20 @@ class ControllerNode(LoopNode):
         self.create_subscription(JointState, 'state_estimate', self._on_estimate, self.qos,
                                  raw=fast_io.raw())
         self.follow_clock()
-        self.rho_worker = None if self.adaptive else RhoMinWorker(
-            lambda exc: self.log_throttled('warning', 'rho_min',
-                                           f'rho_min evaluation failed: {exc}', 10.0))
+        sim_time = self.sim_time_periods(v)
+        self._rho_period = None
         if self.rho_worker is not None and v['rho_min_period'] > 0:
-            self.create_timer(v['rho_min_period'], lambda: self.rho_worker.submit(self.ctrl))
-        self.start_diagnostics(v['diagnostics_period'])
+            if sim_time:
+                self._rho_period = SimPeriod(v['rho_min_period'])
+            else:
+                self.create_timer(v['rho_min_period'], lambda: self.rho_worker.submit(self.ctrl))
+        self.start_diagnostics(v['diagnostics_period'], sim_time)
         if not self.adaptive:     # the first tick's cold paths (Schur start, LAPACK), on a copy
             copy.deepcopy(self.ctrl).compute(0.0, np.zeros(len(self.state_names)))
         self.announce_ready(f'{self.method} on state_estimate -> voltage_command')
+
+    def release_objects(self):
+        self.ctrl = self.watchdog = self._rho_period = None
 
     def _apply(self, v):
         if self.ctrl is None:
@@ -90,22 +105,11 @@ class ControllerNode(LoopNode):
         self.watchdog.configure(*watchdog_settings(v))
 
     def _update_hinf(self, v):
-        model = model_from_values(self.model_name, v)
-        setpoint = FlatSetpoint(model, reference_from_values(v))
-        Q = weight_matrix('Q', v['Q'], model.n)
-        if v['method'] == 'hinf' and self.ctrl.last_x is not None:
-            bound = self.ctrl.rho_min(Q=Q, r=v['r'])
-            if not v['rho'] > bound.rho_min:
-                raise ValueError(f'rho={v["rho"]} is below rho_min={bound.rho_min:.4g} at the '
-                                 'current operating point: (6.111) has no positive '
-                                 'semi-definite stabilizing solution')
-        c = self.ctrl
-        c.model, c.setpoint, c.Q, c.r, c.rho = model, setpoint, Q, v['r'], v['rho']
-        c.set_method(v['method'])
-        c.feedforward, c.u_max, c.ff_gate = v['feedforward'], v['u_max'], v['ff_gate']
-        c.slew.rate = v['slew_rate']
+        update_hinf(self.ctrl, self.model_name, self.params.values, v)
 
     def _on_estimate(self, msg):
+        if not self.active:
+            return
         last = self.watchdog.last_estimate_ns
         sample = self.gated_sample('state_estimate', self._read_est, msg,
                                    -1 if last is None else last)
@@ -129,6 +133,8 @@ class ControllerNode(LoopNode):
                 self.ctrl.setpoint.prepare((t_ns + self.period_ns) * 1e-9)
             self.tick_done()
             if self.rho_worker is not None:
+                if self._rho_period is not None and self._rho_period.due(t_ns):
+                    self.rho_worker.submit(self.ctrl)
                 self.rho_worker.tick_gap()
         self._announce(change)
 
@@ -138,6 +144,13 @@ class ControllerNode(LoopNode):
             self.last_stamp_ns = t_ns
             self._publish_cmd(self._write_cmd(t_ns, (u,)))
         self._announce(change)
+
+    def on_clock_inactive(self, t_ns):
+        """Inactive (deactivated, or configured without autostart): the safe command."""
+        u = self.watchdog.inactive_command(t_ns)
+        if u is not None:
+            self.last_stamp_ns = t_ns
+            self._publish_cmd(self._write_cmd(t_ns, (u,)))
 
     def on_clock_reset(self, t_ns):
         super().on_clock_reset(t_ns)

@@ -1,11 +1,14 @@
 """The `estimator` node: full state from sparse measurements.
 
-Subscribes `measurement`, `voltage_command` and the plant's `/clock`, publishes
+Subscribes `measurement`, `voltage_command` and the plant's `clock`, publishes
 `state_estimate` (stamp of the measurement used) and `/diagnostics`. Methods: `hinf_kf`
 (6.124–6.125), `ekf` (filterpy), and for the microactuator `flatness_observer` (6.43–6.44),
 whose estimate carries `x v q y_ddot e1_tilde` (the flat ÿ and the innovation the adaptive
 controller needs). Which sample is stepped with which command, the losses and the degraded
 state: `loop.sample_pairing.SamplePairing`.
+
+Lifecycle: configure builds the estimator; inactive, the node ignores its inputs and
+publishes no estimate; cleanup drops the estimator (the next configure starts afresh).
 """
 import copy
 import time
@@ -45,6 +48,9 @@ class EstimatorNode(LoopNode):
         super().__init__(node_name, **kwargs)
         self.est = self.pairing = None
         self.method = check_method(self.model_name, self.override('method', DEFAULT_METHOD))
+        self.finish_init()
+
+    def configure_node(self):
         v = self.declare_params(estimator_params(self.model_name, self.method), self._apply)
         if self.method in FILTERS:
             self.state_names = self.est.model.state_names
@@ -70,18 +76,29 @@ class EstimatorNode(LoopNode):
             degraded_changed=self._degraded_changed,
             wait_for_measurement=self._wait_for_measurement, log=self.log_throttled)
         self.create_timer(max(0.01, v['command_wait'] / 2) if v['command_wait'] > 0 else 0.01,
-                          lambda: self.pairing.timer(time.monotonic()))
+                          self._on_pairing_timer)
         self._loss_timer = None
         if v['loss_wait'] > 0:
             self._loss_timer = self.create_timer(
                 v['loss_wait'], lambda: self.pairing.loss_timeout(time.monotonic()))
             self._loss_timer.cancel()
-        self.start_diagnostics(v['diagnostics_period'])
+        self.start_diagnostics(v['diagnostics_period'], self.sim_time_periods(v))
         if self.method in FILTERS:   # the first steps' cold paths (both updates), on a copy
             twin, y0 = copy.deepcopy(self.est), np.zeros(len(self.measured))
             twin.step(0.0, y0, 0.0)
             twin.step(v['dt'], y0, 0.0)
         self.announce_ready(f'{self.method} on measurement -> state_estimate')
+
+    def release_objects(self):
+        self.est = self.pairing = self._loss_timer = None
+
+    def deactivate_node(self):
+        if self._loss_timer is not None:
+            self._loss_timer.cancel()
+
+    def _on_pairing_timer(self):
+        if self.active:
+            self.pairing.timer(time.monotonic())
 
     # -- parameters -------------------------------------------------------------------------
     def _apply(self, v):
@@ -119,6 +136,8 @@ class EstimatorNode(LoopNode):
 
     # -- inputs -----------------------------------------------------------------------------
     def _on_command(self, msg):
+        if not self.active:
+            return
         try:
             stamp, u = self._read_cmd(msg)
         except InputRejected as exc:
@@ -127,6 +146,8 @@ class EstimatorNode(LoopNode):
         self.pairing.command(stamp, float(u[0]))
 
     def _on_measurement(self, msg):
+        if not self.active:
+            return
         sample = self.gated_sample('measurement', self._read_meas, msg,
                                    self.pairing.newest_ns)
         if sample is not None:

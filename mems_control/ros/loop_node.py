@@ -1,34 +1,58 @@
-"""What every node of the loop shares.
+"""What every node of the loop shares: the lifecycle, the stamp gate, /diagnostics, the clock.
 
-The model parameter, the stamp gate, rejections, diagnostics, and (estimator, controller) the
-plant's /clock, followed by a `ClockFollower`. A node that follows the clock (`follow_clock`)
-gets its hooks called for each accepted stamp: `on_clock_reset` when it went back (a
-restarted plant), then `on_restart_sample` with the kept stale sample stamped there, if any,
-then `on_clock`.
+Each loop node is a managed (lifecycle) node with the standard `lifecycle_msgs` services
+(`ros2 lifecycle set /controller configure|activate|deactivate|cleanup|shutdown`):
+
+* configure: validates the parameters and builds the node's objects through the
+  `mems_control.config` factories, its topics and timers (refused: the transition fails, the
+  node stays unconfigured and the reason is logged and kept in `configure_error`);
+* activate: the loop runs; deactivate: it stops (each node says what it does while inactive);
+* cleanup: the objects, topics and timers are released (the parameters are kept; while
+  unconfigured a change is only checked for type and range, the rest at the next configure);
+* shutdown: as cleanup, and the node's process ends.
+
+`autostart` (default true) configures and activates the node as it is built; false leaves it
+inactive, configured at once so that refused parameters fail the start
+(`ros2 lifecycle set <node> activate` or `PlantNode.start` go on from there). The loop topics
+are plain publishers, written the fast way (`fast_io`), gated by the node's state.
+
+The loop's time base is the plant's relative `clock` topic (`/dev1/clock` under
+`-r __ns:=/dev1`), followed by a `ClockFollower`: each device in its own namespace has its own
+clock. A `use_sim_time` consumer of a single device remaps it to `/clock` (`-r clock:=/clock`
+on the plant, or on the consumer `-r /clock:=/dev1/clock`). For each accepted stamp the hooks
+are called: `on_clock_reset` when it went back (a restarted plant), then `on_restart_sample`
+with the kept stale sample stamped there, if any, then `on_clock` (`on_clock_inactive` while
+inactive).
 """
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
 from rclpy.serialization import serialize_message
+from rclpy.subscription import Subscription
 from rosgraph_msgs.msg import Clock
 
 from mems_control.config.schema import ConfigError
 from mems_control.loop.clock_follower import ClockFollower, ClockOutcome
 from mems_control.loop.rejection import InputRejected, check_newer
+from mems_control.loop.sim_period import SimPeriod
 from mems_control.ros import fast_io
 from mems_control.ros.parameters import ParameterSet
 from mems_control.ros.ros_io import RejectionLog, diagnostic_status, loop_qos, ns_to_stamp
 from mems_sim.models import MODELS
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
+CLOCK_TOPIC = 'clock'
 
 
-class LoopNode(Node):
+class LoopNode(LifecycleNode):
     """Base of the plant, estimator and controller nodes.
 
     Built with `automatically_declare_parameters_from_overrides`: the parameter file's
     names are declared at once, so that `override` reads them and `ParameterSet` refuses
-    unknown ones.
+    unknown ones. A subclass sets up its attributes, then calls `finish_init`; it builds
+    its objects and topics in `configure_node` and drops its objects in `release_objects`.
     """
 
     component = 'node'
@@ -45,12 +69,122 @@ class LoopNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.last_stamp_ns = -1
         self.finished = False
-        self.clock_follower = None      # a ClockFollower once the node follows /clock
+        self.params = None
+        self.lifecycle_state = 'unconfigured'
+        self.configure_error = None     # the reason the last configure failed
+        self.active = False
+        self.clock_follower = None      # a ClockFollower once the node follows the clock
+        self._owned = None              # topics and timers made while configuring
+        self._made = []                 # ... and kept until cleanup
+        self._apply_fn = None
         self._diagnostics_due = False   # a periodic /diagnostics waits for the next gap
+        self._diag_period = None        # SimPeriod: periodic /diagnostics in simulated time
         self._ticking = False           # a tick was answered since the last period
 
+    def finish_init(self):
+        """Configure (ConfigError if refused), then activate if `autostart`."""
+        self.bring_up(self.override('autostart', True))
+
+    def bring_up(self, activate=True):
+        """Configure if unconfigured (ConfigError with the reason if refused); activate."""
+        if self.lifecycle_state == 'unconfigured':
+            if self.trigger_configure() != SUCCESS:
+                raise ConfigError(self.configure_error or f'{self.get_name()}: configure failed')
+        if activate and self.lifecycle_state == 'inactive':
+            self.trigger_activate()
+
+    # -- lifecycle --------------------------------------------------------------------------
+    def on_configure(self, state):
+        self._owned = []
+        try:
+            self.configure_node()
+        except Exception as exc:     # ConfigError, ValueError from a factory, anything else
+            self.configure_error = str(exc)
+            self.get_logger().error(f'configure refused: {exc}')
+            self._release()
+            return FAILURE
+        finally:
+            owned, self._owned = self._owned, None
+        self._made = owned
+        self.configure_error = None
+        self.lifecycle_state = 'inactive'
+        return super().on_configure(state)
+
+    def on_activate(self, state):
+        self.active = True
+        self.lifecycle_state = 'active'
+        self.activate_node()
+        return super().on_activate(state)
+
+    def on_deactivate(self, state):
+        self.active = False
+        self.lifecycle_state = 'inactive'
+        self.deactivate_node()
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state):
+        self._release()
+        return super().on_cleanup(state)
+
+    def on_shutdown(self, state):
+        self.active = False
+        self._release()
+        self.lifecycle_state = 'finalized'
+        self.finish('shutdown')
+        return super().on_shutdown(state)
+
+    def configure_node(self):
+        """Declare or re-check the parameters, build the objects, topics, timers (override)."""
+
+    def activate_node(self):
+        """Start the loop (override)."""
+
+    def deactivate_node(self):
+        """Stop the loop (override)."""
+
+    def release_objects(self):
+        """Drop the objects built by `configure_node` (override)."""
+
+    def finish(self, reason):
+        """End the node's run (the process exits): shutdown (override to say more)."""
+        self.finished = True
+
+    def _release(self):
+        for entity in self._made + (self._owned or []):
+            if isinstance(entity, Publisher):
+                self.destroy_publisher(entity)
+            elif isinstance(entity, Subscription):
+                self.destroy_subscription(entity)
+            else:
+                self.destroy_timer(entity)
+        self._made, self._owned = [], None
+        self.release_objects()
+        self.clock_follower = self._diag_period = None
+        self.active = False
+        self.last_stamp_ns = -1
+        if self.lifecycle_state != 'finalized':
+            self.lifecycle_state = 'unconfigured'
+
+    def _track(self, entity):
+        if getattr(self, '_owned', None) is not None:
+            self._owned.append(entity)
+        return entity
+
+    def create_publisher(self, *args, **kwargs):
+        """Create a publisher (released by cleanup when made by configure)."""
+        return self._track(super().create_publisher(*args, **kwargs))
+
+    def create_subscription(self, *args, **kwargs):
+        """Create a subscription (released by cleanup when made by configure)."""
+        return self._track(super().create_subscription(*args, **kwargs))
+
+    def create_timer(self, *args, **kwargs):
+        """Create a timer (released by cleanup when made by configure)."""
+        return self._track(super().create_timer(*args, **kwargs))
+
+    # -- parameters -------------------------------------------------------------------------
     def announce_ready(self, detail):
-        """Log the node's start-up line, once it is built.
+        """Log the node's configured line.
 
         It also pays two first-use costs before the loop runs rather than inside a tick:
         rclpy's first log call (~60 ms with numba loaded: inspect's module cache) and the
@@ -65,10 +199,27 @@ class LoopNode(Node):
         return self.get_parameter_or(name, Parameter(name, value=default)).value
 
     def declare_params(self, specs, apply):
-        self.params = ParameterSet(self, specs, apply)
+        """Declare `specs` once (the first configure), else build again from their values.
+
+        `apply(values)` builds the objects (a ValueError refuses); while unconfigured a
+        change is not applied (there is nothing to apply it to).
+        """
+        self._apply_fn = apply
+        if self.params is None:
+            self.params = ParameterSet(self, specs, self._apply_values)
+        else:
+            try:
+                apply(dict(self.params.values))
+            except ValueError as exc:
+                raise ConfigError(f'invalid parameter for node {self.get_name()!r}: '
+                                  f'{exc}') from None
         v = self.params.values
         self.qos = loop_qos(v.get('reliable', True), v.get('qos_depth', 10))
         return v
+
+    def _apply_values(self, values):
+        if self._owned is not None or self.lifecycle_state in ('inactive', 'active'):
+            self._apply_fn(values)
 
     def bind_publish(self, attr, pub):
         """`self.<attr>(data)` publishes on `pub` the fast way (`fast_io.publish_function`)."""
@@ -99,30 +250,31 @@ class LoopNode(Node):
             return None
         return t_ns, values
 
-    # -- /clock -----------------------------------------------------------------------------
+    # -- the clock --------------------------------------------------------------------------
     def follow_clock(self):
-        """Subscribe the plant's /clock with the loop QoS.
+        """Subscribe the plant's `clock` with the loop QoS.
 
         Reliable by default, since a lost tick would cost the estimator's prediction of a
         dropped sample (lockstep waits for it) and the watchdog a tick; best effort when the
         loop is.
         """
         self.clock_follower = ClockFollower()
-        self.create_subscription(Clock, '/clock', self._on_clock, self.qos, raw=fast_io.raw())
+        self.create_subscription(Clock, CLOCK_TOPIC, self._on_clock, self.qos,
+                                 raw=fast_io.raw())
 
     @property
     def clock_ns(self):
-        """The latest /clock stamp (None: none yet, or not following it)."""
+        """The latest clock stamp (None: none yet, or not following it)."""
         return None if self.clock_follower is None else self.clock_follower.clock_ns
 
     @property
     def period_ns(self):
-        """The sample period seen on /clock (None: not known yet)."""
+        """The sample period seen on the clock (None: not known yet)."""
         return None if self.clock_follower is None else self.clock_follower.period_ns
 
     @property
     def clock_resets(self):
-        """How often /clock went back (a restarted plant)."""
+        """How often the clock went back (a restarted plant)."""
         return 0 if self.clock_follower is None else self.clock_follower.resets
 
     def _on_clock(self, msg):
@@ -133,16 +285,22 @@ class LoopNode(Node):
             self.rejections.reject('/clock', exc)
             return
         if tick.outcome is ClockOutcome.RESET:
-            self.get_logger().info(f'/clock went back from {tick.previous_ns * 1e-9:.6f} to '
+            self.get_logger().info(f'clock went back from {tick.previous_ns * 1e-9:.6f} to '
                                    f'{t_ns * 1e-9:.6f}: plant restarted, {self.component} '
                                    f'reset ({self.clock_resets} resets)')
             self.on_clock_reset(t_ns)
-            if tick.restart_sample is not None:
+            if tick.restart_sample is not None and self.active:
                 self.on_restart_sample(*tick.restart_sample)
-        self.on_clock(t_ns)
+        if self.active:
+            self.on_clock(t_ns)
+        else:
+            self.on_clock_inactive(t_ns)
 
     def on_clock(self, t_ns):
-        """Take a new /clock stamp (after a reset, if it was one)."""
+        """Take a new clock stamp (after a reset, if it was one)."""
+
+    def on_clock_inactive(self, t_ns):
+        """Take a clock stamp while configured but inactive (override)."""
 
     def on_clock_reset(self, t_ns):
         """Forget stamps and state: the clock went back to t_ns (override)."""
@@ -152,12 +310,12 @@ class LoopNode(Node):
         """Take the kept stale sample stamped t_ns, after the reset at t_ns (override)."""
 
     def check_future(self, stamp_ns):
-        """Refuse a stamp more than FUTURE_PERIODS periods after the latest /clock."""
+        """Refuse a stamp more than FUTURE_PERIODS periods after the latest clock."""
         if self.clock_follower is not None:
             self.clock_follower.check_future(stamp_ns)
 
     def clock_age_periods(self, stamp_ns):
-        """(latest /clock − stamp) in periods; NaN without a clock period or a stamp."""
+        """(latest clock − stamp) in periods; NaN without a clock period or a stamp."""
         if self.clock_follower is None:
             return float('nan')
         return self.clock_follower.age_periods(stamp_ns)
@@ -171,36 +329,52 @@ class LoopNode(Node):
         """Return the stamp of the node's /diagnostics: its last sample's."""
         return max(self.last_stamp_ns, 0)
 
-    def start_diagnostics(self, period):
-        """Publish /diagnostics every `period` s.
+    def sim_time_periods(self, v, lockstep=True):
+        """Return True if periodic work follows simulated time (`diagnostics_clock`)."""
+        choice = v.get('diagnostics_clock', 'auto')
+        return choice == 'sim' or (choice == 'auto' and lockstep)
 
-        While the loop runs, each is sent in the gap after the node's next answered tick
-        (`tick_done`), not whenever the timer fires: building and sending one takes ~0.1–0.2
-        ms, enough to make a 1 kHz tick late if it falls between a measurement and its
-        command. Idle (no tick for a period): at once.
+    def start_diagnostics(self, period, sim_time=False):
+        """Publish /diagnostics every `period` s, of simulated time if `sim_time`.
+
+        Simulated time: at the first answered tick (`tick_done`) of each period of the
+        samples' stamps (`loop.sim_period`), so a lockstep run has the same points on any
+        machine. Wall time: each is sent in the gap after the node's next answered tick, not
+        whenever the timer fires: building and sending one takes ~0.1–0.2 ms, enough to make
+        a 1 kHz tick late if it falls between a measurement and its command. Either way, a
+        node idle for a whole wall period (no tick: before the start, after the end, a
+        stalled loop) sends one at once, stamped with its last sample.
         """
+        self._diag_period = SimPeriod(period) if sim_time else None
         self.create_timer(period, self._on_diagnostics_timer)
 
     def _on_diagnostics_timer(self):
         if self._ticking:
             self._ticking = False
-            self._diagnostics_due = True
+            self._diagnostics_due = self._diag_period is None
         else:
             self.publish_diagnostics()
 
     def tick_done(self):
         """Mark a tick answered (the gap before the next one begins)."""
         self._ticking = True
-        if self._diagnostics_due:
+        if self._diag_period is not None:
+            if self._diag_period.due(self.diagnostics_stamp_ns()):
+                self.publish_diagnostics()
+        elif self._diagnostics_due:
             self.publish_diagnostics()
 
     def publish_diagnostics(self):
+        """Publish the node's /diagnostics status now."""
         self._diagnostics_due = False
+        if self.lifecycle_state not in ('inactive', 'active'):
+            return
         level, message, values = self.diagnostic_values()
         values = dict(values)
         values['rejected_inputs'] = self.rejections.total
         values.update({f'rejected.{k}': c for k, c in self.rejections.counts.items()})
         values['parameter_refusals'] = self.params.refused
+        values['lifecycle_state'] = self.lifecycle_state
         if self.clock_follower is not None:
             values['clock_resets'] = self.clock_resets
         arr = DiagnosticArray()

@@ -1,14 +1,20 @@
 """The `plant` node: simulates a MEMS and publishes sparse, noisy measurements.
 
 Publishes `measurement` (the measured subset), `true_state` (ground truth, for evaluation),
-`/clock` (simulated time) and `/diagnostics`; subscribes `voltage_command`.
+`clock` (simulated time, relative: `/dev1/clock` in namespace /dev1) and `/diagnostics`;
+subscribes `voltage_command`.
 
-Sample k: the measurement (unless dropped), true_state, then /clock, all stamped t_k. When
+Sample k: the measurement (unless dropped), true_state, then the clock, all stamped t_k. When
 the simulator steps, with which command, and the holding state are `loop.plant_pacing`:
 `lockstep` waits for the command answering each sample (a watch timer every eighth of
 `lockstep_timeout` checks the wait: a one-shot timer cancelled and reset every sample cost
 ~30 µs a step in the EventsExecutor), `realtime` steps on a wall timer at `rate` Hz.
 `holding` is reported at once on /diagnostics (level WARN).
+
+Lifecycle: configure builds the simulator at t = 0; activate starts the loop once the loop
+topics are matched and `start_delay` has passed (`start` starts it at once); deactivate
+pauses it (no sample, commands ignored; activate resumes from the same sample); cleanup
+drops the simulator (the next configure starts at t = 0 again).
 """
 import time
 
@@ -21,7 +27,7 @@ from mems_control.config.plant import plant_model, plant_params, simulator_from_
 from mems_control.loop.plant_pacing import FINISH_ERRORS, PlantPacing
 from mems_control.loop.rejection import InputRejected
 from mems_control.ros import fast_io
-from mems_control.ros.loop_node import ERROR, LoopNode, OK, WARN
+from mems_control.ros.loop_node import CLOCK_TOPIC, ERROR, LoopNode, OK, WARN
 from mems_control.ros.runtime import main_for
 
 COMMAND_NAMES = ('voltage',)
@@ -38,6 +44,12 @@ class PlantNode(LoopNode):
 
     def __init__(self, node_name='plant', **kwargs):
         super().__init__(node_name, **kwargs)
+        self.sim = self.pacing = None
+        self.finished_future = Future()   # its result: the finish reason
+        self._start_timer = self._wait_timer = self._tick_timer = None
+        self.finish_init()
+
+    def configure_node(self):
         self.sim = None
         v = self.declare_params(plant_params(self.model_name), self._apply)
         self.pacing = PlantPacing(self.sim, v['mode'] == 'lockstep', *pacing_settings(v))
@@ -45,7 +57,7 @@ class PlantNode(LoopNode):
         qos = self.qos
         self.pub_meas = self.create_publisher(JointState, 'measurement', qos)
         self.pub_true = self.create_publisher(JointState, 'true_state', qos)
-        self.pub_clock = self.create_publisher(Clock, '/clock', 10)
+        self.pub_clock = self.create_publisher(Clock, CLOCK_TOPIC, 10)
         self.sub_cmd = self.create_subscription(JointState, 'voltage_command', self._on_command,
                                                 qos, raw=fast_io.raw())
         # CDR bytes in and out on the loop topics (fast_io): no Python message objects
@@ -56,15 +68,32 @@ class PlantNode(LoopNode):
         self.bind_publish('_publish_true', self.pub_true)
         self.bind_publish('_publish_clock', self.pub_clock)
         self._read_cmd = fast_io.reader(COMMAND_NAMES, 'effort')
-        self.finished_future = Future()   # its result: the finish reason
+        if self.finished_future.done():
+            self.finished_future = Future()
+        self.finished = False
         self._start_at = None
-        self._wait_timer = self._tick_timer = None
         if self.pacing.lockstep:
             self._wait_timer = self._create_wait_timer(v['lockstep_timeout'])
-        self.start_diagnostics(v['diagnostics_period'])
-        if v['autostart']:
-            self._start_timer = self.create_timer(0.02, self._try_autostart)
+        self.start_diagnostics(v['diagnostics_period'],
+                               self.sim_time_periods(v, self.pacing.lockstep))
         self.announce_ready(f'{self.model_name}, {v["mode"]}')
+
+    def release_objects(self):
+        self.sim = None
+        self._start_timer = self._wait_timer = self._tick_timer = None
+
+    def activate_node(self):
+        if not self.pacing.started:
+            self._start_timer = self.create_timer(0.02, self._try_autostart)
+            self._made.append(self._start_timer)
+        for timer in (self._wait_timer, self._tick_timer):
+            if timer is not None:
+                timer.reset()
+
+    def deactivate_node(self):
+        for timer in (self._start_timer, self._wait_timer, self._tick_timer):
+            if timer is not None:
+                timer.cancel()
 
     @property
     def finish_reason(self):
@@ -87,8 +116,10 @@ class PlantNode(LoopNode):
         sim.bias = np.asarray(v['disturbance_bias'], dtype=float)
         if self._wait_timer is not None and v['lockstep_timeout'] != self.params.values[
                 'lockstep_timeout']:
+            self._made.remove(self._wait_timer)
             self.destroy_timer(self._wait_timer)
             self._wait_timer = self._create_wait_timer(v['lockstep_timeout'])
+            self._made.append(self._wait_timer)
         self.pacing.configure(*pacing_settings(v))
 
     def _create_wait_timer(self, timeout):
@@ -104,20 +135,25 @@ class PlantNode(LoopNode):
         if self._start_at is None:
             self._start_at = now + int(self.params.values['start_delay'] * 1e9)
         if now >= self._start_at:
-            self.destroy_timer(self._start_timer)
             self.start()
 
     def start(self):
-        """Publish sample 0 (lockstep) or start the wall timer (realtime)."""
+        """Activate if needed, then publish sample 0 (lockstep) or start the wall timer."""
+        self.bring_up()
+        if self._start_timer is not None:
+            self.destroy_timer(self._start_timer)
+            self._made.remove(self._start_timer)
+            self._start_timer = None
         if not self.pacing.start():
             return
         self._publish_sample()
         if not self.pacing.lockstep:
             self._tick_timer = self.create_timer(1.0 / self.params.values['rate'],
                                                  self._on_tick)
+            self._made.append(self._tick_timer)
 
     def _publish_sample(self):
-        """Publish (unless dropped) the measurement, true_state and /clock at t_k."""
+        """Publish (unless dropped) the measurement, true_state and clock at t_k."""
         t_ns, y, x = self.pacing.measure()
         now = time.monotonic_ns()
         if y is not None:             # the measurement first: it starts the loop's latency
@@ -144,10 +180,13 @@ class PlantNode(LoopNode):
             self.log_throttled('info', 'resumed', 'commands resumed', 1.0)
         self.publish_diagnostics()
 
-    def _finish(self, reason):
+    def finish(self, reason):
         self.finished = True
         if not self.finished_future.done():
             self.finished_future.set_result(reason)
+
+    def _finish(self, reason):
+        self.finish(reason)
         for timer in (self._wait_timer, self._tick_timer):
             if timer is not None:
                 timer.cancel()
@@ -159,6 +198,8 @@ class PlantNode(LoopNode):
         self.publish_diagnostics()
 
     def _on_command(self, msg):
+        if not self.active:
+            return
         p = self.pacing
         try:
             stamp, u = self._read_cmd(msg)
@@ -178,14 +219,14 @@ class PlantNode(LoopNode):
 
     def _check_wait(self):
         p = self.pacing
-        if p.check_wait(time.monotonic_ns()):
+        if self.active and p.check_wait(time.monotonic_ns()):
             self.log_throttled('warning', 'timeout', f'no command for sample t={self.sim.t:.4f} '
                                f'within {p.lockstep_timeout} s: holding u={p.u:g} '
                                f'({p.misses} misses)')
             self._advance()
 
     def _on_tick(self):
-        if self.pacing.tick():
+        if self.active and self.pacing.tick():
             self._advance()
 
     def diagnostic_values(self):

@@ -1,9 +1,9 @@
 """The `recorder` node: writes the loop's topics to a rosbag2 bag.
 
 Subscribes every topic of `topics` (default: all loop topics — measurement, voltage_command,
-state_estimate, setpoint, true_state, /diagnostics, /clock). Relative names resolve in the
-node's namespace (`--ros-args -r __ns:=/dev1` records /dev1/measurement …, and the absolute
-/diagnostics, /clock). The subscriptions are raw (`raw=True`): the CDR bytes are stored as
+state_estimate, setpoint, true_state, /diagnostics, clock). Relative names resolve in the
+node's namespace (`--ros-args -r __ns:=/dev1` records /dev1/measurement … /dev1/clock, and the
+absolute /diagnostics). The subscriptions are raw (`raw=True`): the CDR bytes are stored as
 received, never decoded and re-encoded, with the topic's type, type hash and the QoS profiles
 its publishers offer (`offered_qos_profiles`). A topic enters the bag with its first message;
 an entry `name:pkg/msg/Type` fixes a type, otherwise another topic is subscribed once the
@@ -36,7 +36,7 @@ LOOP_TOPIC_TYPES = {
     'setpoint': 'sensor_msgs/msg/JointState',
     'true_state': 'sensor_msgs/msg/JointState',
     '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-    '/clock': 'rosgraph_msgs/msg/Clock',
+    'clock': 'rosgraph_msgs/msg/Clock',
 }
 DEFAULT_TOPICS = tuple(LOOP_TOPIC_TYPES)
 STORAGE_CHOICES = ('mcap', 'sqlite3')

@@ -625,7 +625,7 @@ def test_periodic_diagnostics_wait_for_the_gap_after_a_tick(loop):
     (the gap after a tick), not by the timer; idle, or when no tick came for a whole
     period, the timer sends it itself. Immediate ones (state changes) are not deferred.
     """
-    plant = loop.plant(autostart=False, diagnostics_period=3600.0)
+    plant = loop.plant(autostart=False, diagnostics_period=3600.0, diagnostics_clock='wall')
     sent = []
     plant.pub_diag.publish = sent.append
     plant._on_diagnostics_timer()                  # idle: at once
