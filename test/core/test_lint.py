@@ -12,7 +12,7 @@ import subprocess
 import sys
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-PATHS = ('mems_control', 'mems_sim', 'test', 'scripts', 'setup.py')
+PATHS = ('mems_control', 'mems_sim', 'test', 'scripts', 'launch', 'setup.py')
 
 
 def run_linter(module):
