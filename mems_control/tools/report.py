@@ -86,23 +86,28 @@ def _is_microactuator(run):
     return model == 'microactuator' or (model is None and tuple(run.names) == ('x', 'v', 'q'))
 
 
-def contact_guard(run):
-    """Return the deflection at which the run's controller cuts the command (contact at 1)."""
-    value = run.param('controller', 'contact_guard')
+def _declared(run, name):
+    """Return the adaptive controller's parameter `name` of the run, else its declared default."""
+    value = run.param('controller', name)
     if value is None:
         from mems_control.config.actuator_methods import controller_specs
-        value = next(p.default for p in controller_specs() if p.name == 'contact_guard')
+        value = next(p.default for p in controller_specs() if p.name == name)
     return float(value)
+
+
+def contact_guard(run):
+    """Return the deflection at which the run's controller cuts the command (contact at 1)."""
+    return _declared(run, 'contact_guard')
 
 
 def _deflection_lines(run, ax):
     """Pull-in x = 1/3 and the contact guard on the microactuator's deflection panel."""
-    ax.axhline(PULL_IN, color='tab:gray', linestyle=':', linewidth=1.2,
-               label='pull-in x = 1/3')
+    pull = ax.axhline(PULL_IN, color='tab:gray', linestyle=':', linewidth=1.2,
+                      label='pull-in x = 1/3')
     guard = contact_guard(run)
-    ax.axhline(guard, color='black', linestyle='-.', linewidth=1.0,
-               label=f'contact guard x = {guard:g} (command cut; contact at x = 1)')
-    ax.legend(loc='lower right', fontsize=8)
+    cut = ax.axhline(guard, color='black', linestyle='-.', linewidth=1.0,
+                     label=f'contact guard x = {guard:g} (command cut; contact at x = 1)')
+    ax.legend(handles=[pull, cut], loc='lower right', fontsize=8)
 
 
 def states_figure(run):
@@ -122,6 +127,11 @@ def states_figure(run):
     for ax in axes[-cols:]:
         ax.set_xlabel(TAU)
     shared_legend(fig, axes[0])
+    steps = run_extras(run).get('steps')
+    if steps:
+        rms = ', '.join(f'{st["steady_rms"]:.2g}' for st in steps)
+        axes[0].set_title(f'{axes[0].get_title()}; steady RMS per step (2nd half of each) {rms}',
+                          fontsize=9)
     if _is_microactuator(run) and 'x' in run.names:
         _deflection_lines(run, axes[run.names.index('x')])
     fig.suptitle(_title(run, 'State, setpoint and estimate'))
@@ -179,7 +189,7 @@ def estimation_error_figure(run):
         err = run.x[:, i] - run.x_hat[:, i]
         label = f'{tex(nm)} − {tex(nm, hat=True)}'
         if late.any():
-            whole.axvspan(run.t[late][0], run.t[late][-1], color='tab:gray', alpha=0.12,
+            whole.axvspan(run.t[late][0], run.t[late][-1], color='tab:gray', alpha=0.2,
                           linewidth=0, label='second half (right)')
         for ax, m in ((whole, slice(None)), (half, late)):
             ax.plot(run.t[m], err[m], color=ESTIMATE, label=label, **LINE)
@@ -291,14 +301,10 @@ def adaptation_figure(run):
     fig, axes = new_figure(len(series), 1)
     for ax, (key, label, colour, t, v) in zip(axes, series):
         ax.plot(t, v, color=colour, label=label, **_marker(t.size), **LINE)
-        if key == 'g_hat':
-            g_min = run.param('controller', 'g_min')
-            if g_min is not None:
-                ax.axhline(float(g_min), color='black', linestyle=':', linewidth=1.0,
-                           label=f'floor g_min = {float(g_min):g}')
         ax.set_ylabel(label)
+        floor = f', floor g_min = {_declared(run, "g_min"):g}' if key == 'g_hat' else ''
         ax.set_title(f'{label}: {v[0]:.4g} at τ = {t[0]:.3g}, {v[-1]:.4g} at τ = {t[-1]:.3g} '
-                     f'({_sampling(t)})', fontsize=9)
+                     f'({_sampling(t)}{floor})', fontsize=9)
         ax.grid(alpha=0.3)
         ax.legend(loc='upper right', fontsize=8)
     axes[-1].set_xlabel(TAU)

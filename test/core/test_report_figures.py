@@ -110,9 +110,9 @@ def _hlines(ax):
 def test_actuator_states_show_pull_in_and_the_contact_guard():
     fig = states_figure(_actuator_run(guard=0.9))
     assert _hlines(fig.axes[0]) == pytest.approx([PULL_IN, 0.9])
-    labels = fig.axes[0].get_legend_handles_labels()[1]
-    assert any('pull-in' in lab for lab in labels)
-    assert any('contact guard x = 0.9' in lab for lab in labels)
+    assert fig.axes[0].get_title().endswith('steady RMS per step (2nd half of each) 0, 0, 0')
+    labels = [tx.get_text() for tx in fig.axes[0].get_legend().get_texts()]
+    assert labels == ['pull-in x = 1/3', 'contact guard x = 0.9 (command cut; contact at x = 1)']
     # a run without the parameter: the controller's declared default
     run = _actuator_run()
     del run.params['controller']['ros__parameters']['contact_guard']
@@ -127,7 +127,7 @@ def test_adaptation_figure_draws_what_the_diagnostics_carry():
     g = fig.axes[0].lines[0]
     assert list(g.get_xdata()) == pytest.approx(np.arange(0.0, 30.0, 1.0))
     assert g.get_ydata()[-1] == pytest.approx(0.35 + 0.29)
-    assert _hlines(fig.axes[0]) == pytest.approx([0.02])      # the floor g_min
+    assert 'floor g_min = 0.02' in fig.axes[0].get_title()
     assert adaptation_figure(_actuator_run(with_adaptation=False)) is None
     run = _actuator_run()
     for d in run.diagnostics:
