@@ -218,6 +218,19 @@ def _sampling(ts):
     return f'{ts.size} sample' + ('s' if ts.size != 1 else '')
 
 
+def evaluations(t, values):
+    """Keep the first sample of each run of equal values (a value held between evaluations).
+
+    /diagnostics repeats the last ρ_min until the next evaluation; each evaluation is drawn
+    once, at the first sample that carries it.
+    """
+    if values.size == 0:
+        return t, values
+    same = np.r_[False, (values[1:] == values[:-1])
+                 | (np.isnan(values[1:]) & np.isnan(values[:-1]))]
+    return t[~same], values[~same]
+
+
 def _marker(n):
     return {'marker': 'o', 'markersize': 3} if n <= 60 else {}
 
@@ -251,9 +264,10 @@ def riccati_figure(run):
                      f'{np.max(solve):.0f} µs over {_sampling(ts)} (not every tick)',
                      fontsize=9)
     a1.legend(loc='best', fontsize=8)
+    tr, rho_min = evaluations(tr, rho_min)
     ok = np.isfinite(rho_min)
-    a2.plot(tr[ok], rho_min[ok], color='tab:red', label='ρ_min (bisection)',
-            **_marker(int(ok.sum())), **LINE)
+    a2.plot(tr[ok], rho_min[ok], color='tab:red', marker='o', markersize=3,
+            label='ρ_min (bisection), at the first sample that reports it', **LINE)
     if t_rho.size:
         a2.plot(t_rho, rho, color='black', linestyle='--', label='ρ (set)', **LINE)
     grew = np.flatnonzero(np.diff(infeasible) > 0) if infeasible.size > 1 else []
@@ -261,7 +275,7 @@ def riccati_figure(run):
         a2.axvspan(t_inf[k], t_inf[k + 1], color='tab:red', alpha=0.15, linewidth=0,
                    label='infeasible ticks in this interval' if k == grew[0] else None)
     a2.set_ylabel('attenuation ρ (–)')
-    a2.set_title(f'ρ_min at the current operating point: {_sampling(tr[ok])}'
+    a2.set_title(f'ρ_min at the current operating point: {int(ok.sum())} evaluations'
                  + ('' if ok.all() else f' (first at τ = {tr[ok][0]:.3g})' if ok.any()
                     else ' (none computed)'), fontsize=9)
     a2.legend(loc='best', fontsize=8)

@@ -29,7 +29,7 @@ def _diag(t, **values):
                       {k: str(v) for k, v in values.items()})
 
 
-def _vdp_run(infeasible=(0, 0, 0, 0)):
+def _vdp_run(infeasible=(0, 0, 0, 0), rho_min=(4.5, 4.5, 4.6, 4.6)):
     """4000 ticks: estimation error 0.8·e^(−20τ) + 0.01 sin(3τ) on x2 and x4."""
     n = 4000
     t = np.arange(n) * DT
@@ -38,9 +38,10 @@ def _vdp_run(infeasible=(0, 0, 0, 0)):
     x_hat = x.copy()
     x_hat[:, 1] -= err
     x_hat[:, 3] -= 0.5 * err
-    diags = [_diag(tk, solve_time_us=150.0 + k, rho_min=4.5, rho=6.0, infeasible_ticks=c,
+    diags = [_diag(tk, solve_time_us=150.0 + k, rho_min=r, rho=6.0, infeasible_ticks=c,
                    ticks=int(round(tk / DT)) + 1)
-             for k, (tk, c) in enumerate(zip((0.5, 10.0, 20.0, 39.99), infeasible))]
+             for k, (tk, c, r) in enumerate(zip((0.5, 10.0, 20.0, 39.99), infeasible,
+                                                rho_min))]
     return _run(('x1', 'x2', 'x3', 'x4'), ('x1', 'x3'), x, x_hat, x, diags)
 
 
@@ -64,6 +65,10 @@ def test_riccati_figure_claims_every_tick_only_without_infeasible_ticks():
     titles = ' '.join(ax.get_title() for ax in fig.axes)
     assert 'at every tick: 0 of 4000 infeasible' in titles
     assert 'not every tick' in titles and '4 samples' in titles
+    rho_min = fig.axes[1].lines[0]           # a held value is one evaluation, drawn once
+    assert list(rho_min.get_xdata()) == [0.5, 20.0]
+    assert list(rho_min.get_ydata()) == [4.5, 4.6]
+    assert '2 evaluations' in fig.axes[1].get_title()
 
     fig = riccati_figure(_vdp_run(infeasible=(0, 120, 120, 900)))
     titles = ' '.join(ax.get_title() for ax in fig.axes)
