@@ -1,20 +1,6 @@
 """What every node of the loop shares: the lifecycle, the stamp gate, /diagnostics, the clock.
 
-Each loop node is a managed (lifecycle) node with the standard `lifecycle_msgs` services
-(`ros2 lifecycle set /controller configure|activate|deactivate|cleanup|shutdown`):
-
-* configure: validates the parameters and builds the node's objects through the
-  `mems_control.config` factories, its topics and timers (refused: the transition fails, the
-  node stays unconfigured and the reason is logged and kept in `configure_error`);
-* activate: the loop runs; deactivate: it stops (each node says what it does while inactive);
-* cleanup: the objects, topics and timers are released (the parameters are kept; while
-  unconfigured a change is only checked for type and range, the rest at the next configure);
-* shutdown: as cleanup, and the node's process ends.
-
-`autostart` (default true) configures and activates the node as it is built; false leaves it
-inactive, configured at once so that refused parameters fail the start
-(`ros2 lifecycle set <node> activate` or `PlantNode.start` go on from there). The loop topics
-are plain publishers, written the fast way (`fast_io`), gated by the node's state.
+Each loop node is a managed (lifecycle) node: `ros.managed_node.ManagedNode`.
 
 The loop's time base is the plant's relative `clock` topic (`/dev1/clock` under
 `-r __ns:=/dev1`), followed by a `ClockFollower`: each device in its own namespace has its own
@@ -25,11 +11,8 @@ with the kept stale sample stamped there, if any, then `on_clock` (`on_clock_ina
 inactive).
 """
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.parameter import Parameter
-from rclpy.publisher import Publisher
 from rclpy.serialization import serialize_message
-from rclpy.subscription import Subscription
 from rosgraph_msgs.msg import Clock
 
 from mems_control.config.schema import ConfigError
@@ -37,16 +20,16 @@ from mems_control.loop.clock_follower import ClockFollower, ClockOutcome
 from mems_control.loop.rejection import InputRejected, check_newer
 from mems_control.loop.sim_period import SimPeriod
 from mems_control.ros import fast_io
+from mems_control.ros.managed_node import ManagedNode
 from mems_control.ros.parameters import ParameterSet
 from mems_control.ros.ros_io import RejectionLog, diagnostic_status, loop_qos, ns_to_stamp
 from mems_sim.models import MODELS
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
-SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 CLOCK_TOPIC = 'clock'
 
 
-class LoopNode(LifecycleNode):
+class LoopNode(ManagedNode):
     """Base of the plant, estimator and controller nodes.
 
     Built with `automatically_declare_parameters_from_overrides`: the parameter file's
@@ -68,14 +51,8 @@ class LoopNode(LifecycleNode):
         self.log_throttled = self.rejections.log     # one throttle per node (ThrottledLog)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.last_stamp_ns = -1
-        self.finished = False
         self.params = None
-        self.lifecycle_state = 'unconfigured'
-        self.configure_error = None     # the reason the last configure failed
-        self.active = False
         self.clock_follower = None      # a ClockFollower once the node follows the clock
-        self._owned = None              # topics and timers made while configuring
-        self._made = []                 # ... and kept until cleanup
         self._apply_fn = None
         self._diagnostics_due = False   # a periodic /diagnostics waits for the next gap
         self._diag_period = None        # SimPeriod: periodic /diagnostics in simulated time
@@ -85,102 +62,10 @@ class LoopNode(LifecycleNode):
         """Configure (ConfigError if refused), then activate if `autostart`."""
         self.bring_up(self.override('autostart', True))
 
-    def bring_up(self, activate=True):
-        """Configure if unconfigured (ConfigError with the reason if refused); activate."""
-        if self.lifecycle_state == 'unconfigured':
-            if self.trigger_configure() != SUCCESS:
-                raise ConfigError(self.configure_error or f'{self.get_name()}: configure failed')
-        if activate and self.lifecycle_state == 'inactive':
-            self.trigger_activate()
-
-    # -- lifecycle --------------------------------------------------------------------------
-    def on_configure(self, state):
-        self._owned = []
-        try:
-            self.configure_node()
-        except Exception as exc:     # ConfigError, ValueError from a factory, anything else
-            self.configure_error = str(exc)
-            self.get_logger().error(f'configure refused: {exc}')
-            self._release()
-            return FAILURE
-        finally:
-            owned, self._owned = self._owned, None
-        self._made = owned
-        self.configure_error = None
-        self.lifecycle_state = 'inactive'
-        return super().on_configure(state)
-
-    def on_activate(self, state):
-        self.active = True
-        self.lifecycle_state = 'active'
-        self.activate_node()
-        return super().on_activate(state)
-
-    def on_deactivate(self, state):
-        self.active = False
-        self.lifecycle_state = 'inactive'
-        self.deactivate_node()
-        return super().on_deactivate(state)
-
-    def on_cleanup(self, state):
-        self._release()
-        return super().on_cleanup(state)
-
-    def on_shutdown(self, state):
-        self.active = False
-        self._release()
-        self.lifecycle_state = 'finalized'
-        self.finish('shutdown')
-        return super().on_shutdown(state)
-
-    def configure_node(self):
-        """Declare or re-check the parameters, build the objects, topics, timers (override)."""
-
-    def activate_node(self):
-        """Start the loop (override)."""
-
-    def deactivate_node(self):
-        """Stop the loop (override)."""
-
-    def release_objects(self):
-        """Drop the objects built by `configure_node` (override)."""
-
-    def finish(self, reason):
-        """End the node's run (the process exits): shutdown (override to say more)."""
-        self.finished = True
-
-    def _release(self):
-        for entity in self._made + (self._owned or []):
-            if isinstance(entity, Publisher):
-                self.destroy_publisher(entity)
-            elif isinstance(entity, Subscription):
-                self.destroy_subscription(entity)
-            else:
-                self.destroy_timer(entity)
-        self._made, self._owned = [], None
-        self.release_objects()
+    def released(self):
+        """Forget the clock, the diagnostics schedule and the last stamp."""
         self.clock_follower = self._diag_period = None
-        self.active = False
         self.last_stamp_ns = -1
-        if self.lifecycle_state != 'finalized':
-            self.lifecycle_state = 'unconfigured'
-
-    def _track(self, entity):
-        if getattr(self, '_owned', None) is not None:
-            self._owned.append(entity)
-        return entity
-
-    def create_publisher(self, *args, **kwargs):
-        """Create a publisher (released by cleanup when made by configure)."""
-        return self._track(super().create_publisher(*args, **kwargs))
-
-    def create_subscription(self, *args, **kwargs):
-        """Create a subscription (released by cleanup when made by configure)."""
-        return self._track(super().create_subscription(*args, **kwargs))
-
-    def create_timer(self, *args, **kwargs):
-        """Create a timer (released by cleanup when made by configure)."""
-        return self._track(super().create_timer(*args, **kwargs))
 
     # -- parameters -------------------------------------------------------------------------
     def announce_ready(self, detail):

@@ -12,7 +12,8 @@ the simulator steps, with which command, and the holding state are `loop.plant_p
 `holding` is reported at once on /diagnostics (level WARN).
 
 Lifecycle: configure builds the simulator at t = 0; activate starts the loop once the loop
-topics are matched and `start_delay` has passed (`start` starts it at once); deactivate
+topics are matched (with `wait_for_recorder`, the recorder too: `loop.start_gate`) and
+`start_delay` has passed (`start` starts it at once); deactivate
 pauses it (no sample, commands ignored; activate resumes from the same sample); cleanup
 drops the simulator (the next configure starts at t = 0 again).
 """
@@ -27,6 +28,7 @@ from mems_control.config.plant import plant_model, plant_params, simulator_from_
 from mems_control.loop.plant_pacing import FINISH_ERRORS, PlantPacing
 from mems_control.loop.rejection import InputRejected
 from mems_control.ros import fast_io
+from mems_control.ros.graph import recorder_missing
 from mems_control.ros.loop_node import CLOCK_TOPIC, ERROR, LoopNode, OK, WARN
 from mems_control.ros.runtime import main_for
 
@@ -129,13 +131,26 @@ class PlantNode(LoopNode):
     def _try_autostart(self):
         now = self.get_clock().now().nanoseconds
         if not (self.pub_meas.get_subscription_count() > 0
-                and self.sub_cmd.get_publisher_count() > 0):
+                and self.sub_cmd.get_publisher_count() > 0 and self._recorder_ready()):
             self._start_at = None
             return
         if self._start_at is None:
             self._start_at = now + int(self.params.values['start_delay'] * 1e9)
         if now >= self._start_at:
             self.start()
+
+    def _recorder_ready(self):
+        """Return True without `wait_for_recorder`, or once it has every loop topic."""
+        name = self.params.values['wait_for_recorder']
+        if not name:
+            return True
+        recorder, missing = recorder_missing(self, name, {
+            'measurement': self.pub_meas, 'true_state': self.pub_true,
+            CLOCK_TOPIC: self.pub_clock})
+        if missing:
+            self.log_throttled('info', 'recorder', f'waiting for {recorder} on '
+                               f'{", ".join(missing)}', 2.0)
+        return not missing
 
     def start(self):
         """Activate if needed, then publish sample 0 (lockstep) or start the wall timer."""
