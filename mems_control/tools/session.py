@@ -7,9 +7,15 @@ executor; the nodes talk over their topics exactly as separate processes would.
 bag `bag/` of a `recorder` node in the same loop, with the report drawn from it.
 `run_offline_to` writes the same folder (without bag) for the loop run without ROS.
 rclpy is imported only when a session is built.
+
+SIGINT and SIGTERM end a run early (`StopSignal`): what ran is written (params.yaml,
+metrics.json with stop_reason `interrupted`, the bag closed). An `exclusive` session (`mems
+run`) fails with `ForeignPublisher` when another process publishes on one of its loop topics
+(a second run on the same ROS domain): its messages would mix with the run's own.
 """
 import json
 import os
+import signal
 import sys
 import tempfile
 import time
@@ -21,6 +27,41 @@ from mems_control.loop.metrics import json_values, run_metrics, staircase_of
 
 NODES = ('plant', 'estimator', 'controller')
 BAG_DIR = 'bag'       # the run folder's rosbag2 bag
+# each loop topic's one publisher in a session: (node attribute, publisher attribute)
+LOOP_PUBLISHERS = (('plant', 'pub_meas'), ('plant', 'pub_true'), ('plant', 'pub_clock'),
+                   ('estimator', 'pub_est'), ('controller', 'pub_cmd'), ('controller', 'pub_sp'))
+
+
+class ForeignPublisher(RuntimeError):
+    """Another process publishes on a loop topic of an exclusive session."""
+
+
+class StopSignal:
+    """Set by SIGINT or SIGTERM while installed; `signum` says which came."""
+
+    def __init__(self):
+        self.signum = None
+        self._previous = {}
+
+    @property
+    def set(self):
+        """True once a signal came."""
+        return self.signum is not None
+
+    def install(self):
+        """Catch SIGINT and SIGTERM (the main thread only) until `restore`."""
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._previous[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def restore(self):
+        """Put the previous handlers back."""
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous = {}
+
+    def _handler(self, signum, frame):
+        self.signum = signum
 
 
 def apply_overrides(params, assignments):
@@ -67,7 +108,7 @@ class LoopSession:
     """
 
     def __init__(self, params, params_path, executor='events', extra_nodes=(), bag_path=None,
-                 storage='mcap'):
+                 storage='mcap', exclusive=False):
         import rclpy
         from rclpy.signals import SignalHandlerOptions
 
@@ -83,6 +124,7 @@ class LoopSession:
         rclpy.init(args=['--ros-args', '--params-file', params_path], context=self.context,
                    signal_handler_options=SignalHandlerOptions.NO)
         self.nodes = []
+        self.exclusive = exclusive
         try:
             self.plant = PlantNode(context=self.context)
             self.estimator = EstimatorNode(context=self.context)
@@ -144,12 +186,16 @@ class LoopSession:
         t0 = time.monotonic()
         over = []
 
+        foreign = []
+
         def watch():
             if on_progress:
                 on_progress()
             if time.monotonic() - t0 > wall_limit:
                 over.append(True)
-            if (over or (stop is not None and stop.set)) and not done.done():
+            if self.exclusive and not foreign:
+                foreign.extend(self.foreign_publishers())
+            if (over or foreign or (stop is not None and stop.set)) and not done.done():
                 done.set_result(True)
         self.plant.finished_future.add_done_callback(
             lambda _: done.done() or done.set_result(True))
@@ -159,16 +205,73 @@ class LoopSession:
                 self.executor.spin_until_future_complete(done, timeout_sec=period)
         finally:
             self.collector.destroy_timer(timer)
+        if foreign:
+            raise ForeignPublisher(self._foreign_message(foreign))
         if over:
             raise RuntimeError(f'run exceeded {wall_limit:.0f} s of wall time')
 
-    def start(self):
-        """Wait for every loop topic to connect, then let the plant publish sample 0."""
+    def start(self, stop=None, settle=0.3):
+        """Wait for every loop topic to connect, then let the plant publish sample 0.
+
+        An exclusive session first waits for its own topics to match without dispatching
+        anything (no node answers a foreign message yet), `settle` s more for discovery, and
+        raises ForeignPublisher if another process publishes on a loop topic. Returns False
+        (the plant not started) if `stop` is set meanwhile.
+        """
         rec = self.recorder
-        self.spin_until(lambda: _connected(self.plant, self.estimator, self.controller,
-                                           self.collector, extra=1 if rec else 0)
+        extra = 1 if rec else 0
+        stopped = (lambda: stop is not None and stop.set)
+        matched = (lambda: _connected(self.plant, self.estimator, self.controller,
+                                      self.collector, extra=extra))
+        if self.exclusive:
+            t0 = time.monotonic()
+            while not (matched() or stopped()):
+                if time.monotonic() - t0 > 30.0:
+                    raise RuntimeError('the loop topics did not connect within 30 s')
+                time.sleep(0.02)
+            time.sleep(settle)
+            self._check_foreign()
+        self.spin_until(lambda: stopped() or matched()
                         and (rec is None or rec.connected({'/diagnostics': 3})), 30.0)
+        if self.exclusive:
+            self.drain()
+            self._check_foreign()
+            early = {topic: len(rows) for topic, rows in self.collector.data.items() if rows}
+            if early:           # the plant has not published yet: these came from elsewhere
+                raise ForeignPublisher(
+                    f'loop messages {early} arrived from another publisher before this run '
+                    f'started, on ROS domain {self.context.get_domain_id()}: '
+                    + self._foreign_hint())
+        if stopped():
+            return False
         self.plant.start()
+        return True
+
+    def foreign_publishers(self):
+        """Return [(topic, publisher count)] of the loop topics with more than their own."""
+        out = []
+        for node_attr, pub_attr in LOOP_PUBLISHERS:
+            pub = getattr(getattr(self, node_attr, None), pub_attr, None)
+            if pub is not None:
+                count = self.collector.count_publishers(pub.topic_name)
+                if count > 1:
+                    out.append((pub.topic_name, count))
+        return out
+
+    def _check_foreign(self):
+        foreign = self.foreign_publishers()
+        if foreign:
+            raise ForeignPublisher(self._foreign_message(foreign))
+
+    def _foreign_message(self, foreign):
+        topics = ', '.join(f'{topic} ({count} publishers)' for topic, count in foreign)
+        return (f'another publisher on the loop topics {topics} of ROS domain '
+                f'{self.context.get_domain_id()}: ' + self._foreign_hint())
+
+    @staticmethod
+    def _foreign_hint():
+        return ('a second run or node there would mix its messages with this run\'s; run '
+                'without --domain (a private domain each) or give each run its own --domain')
 
     def finish_recording(self):
         """Publish a last /diagnostics from each loop node, then close the bag.
@@ -214,19 +317,23 @@ class LoopSession:
                    'controller_diagnostics': json_values(ctrl.diagnostics()),
                    'wall_time_s': wall,
                    'steps_per_second': data['t'].size / wall if wall else None,
-                   'mode': plant.params.values['mode']})
+                   'mode': plant.params.values['mode'],
+                   'ros_domain': self.context.get_domain_id()})
         return metrics, data
 
 
 def run_closed_loop(params, out_dir=None, executor='events', timeout=None, quiet=False,
-                    record=True, figures=True, storage='mcap', progress=None):
+                    record=True, figures=True, storage='mcap', progress=None, status=None,
+                    exclusive=False):
     """Run the loop of a merged parameter dict to its end; returns (metrics, arrays).
 
     With `out_dir` and `record`, the folder also gets the rosbag2 bag `bag/` of every loop
     topic and (`figures`) the report drawn from it (`mems report`). Unless `quiet`, SIGINT and
-    SIGTERM end the run early; `progress(t)` is called with the plant's time as it runs.
+    SIGTERM end the run early (metrics['stop_reason'] 'interrupted', `metrics['signal']` the
+    signal's number); `progress(t)` is called with the plant's time as it runs, `status(text)`
+    with what comes next after the run ('drawing figures ...'). `exclusive`: see
+    `LoopSession.start` (ForeignPublisher).
     """
-    from mems_control.ros.runtime import StopFlag
     bag_path = None
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
@@ -239,29 +346,37 @@ def run_closed_loop(params, out_dir=None, executor='events', timeout=None, quiet
     else:
         fd, params_path = tempfile.mkstemp(suffix='.yaml')
         os.close(fd)
-    stop = StopFlag()
+    stop = StopSignal()
     if not quiet:
         stop.install()
     try:
         with LoopSession(params, params_path, executor, bag_path=bag_path,
-                         storage=storage) as session:
-            session.start()
+                         storage=storage, exclusive=exclusive) as session:
+            started = session.start(stop)
             duration = session.plant.params.values['duration']
             t0 = time.monotonic()
-            session.run_until_finished(
-                timeout or max(60.0, 20.0 * duration), stop,
-                progress and (lambda: progress(session.plant.sim.t)))
-            wall = time.monotonic() - t0
-            session.drain()
-            session.finish_recording()
+            try:
+                if started:
+                    session.run_until_finished(
+                        timeout or max(60.0, 20.0 * duration), stop,
+                        progress and (lambda: progress(session.plant.sim.t)))
+            finally:        # the bag closed whatever ended the run
+                wall = time.monotonic() - t0
+                session.drain()
+                session.finish_recording()
             metrics, data = session.metrics(wall, interrupted=stop.set)
     finally:
+        stop.restore()      # a second Ctrl-C now interrupts the figures
         if not out_dir:
             os.unlink(params_path)
+    if stop.set:
+        metrics['signal'] = stop.signum
     if out_dir:
-        _write_json(os.path.join(out_dir, 'metrics.json'), metrics)
+        write_metrics(os.path.join(out_dir, 'metrics.json'), metrics)
     if bag_path and figures:
         from mems_control.tools.report import write_report
+        if status:
+            status('drawing figures ...')
         try:
             write_report(bag_path, out_dir)
         except (ValueError, OSError) as exc:
@@ -279,20 +394,32 @@ def _connected(plant, estimator, controller, collector, extra=0):
             and (not extra or plant.pub_clock.get_subscription_count() >= extra))
 
 
-def run_offline_to(params, out_dir):
+def run_offline_to(params, out_dir, progress=None, quiet=True):
     """Run the loop without ROS (`offline.run_offline`); returns (metrics, arrays).
 
-    params.yaml and metrics.json are written in `out_dir`.
+    params.yaml and metrics.json are written in `out_dir`, params.yaml before the run. Unless
+    `quiet`, SIGINT and SIGTERM end the run early, and metrics.json holds what ran.
     """
     from mems_control.tools.offline import run_offline
-    metrics, data = run_offline(params)
     os.makedirs(out_dir, exist_ok=True)
     with open(os.path.join(out_dir, 'params.yaml'), 'w', encoding='utf-8') as fh:
         yaml.safe_dump(params, fh, sort_keys=False)
-    _write_json(os.path.join(out_dir, 'metrics.json'), metrics)
+    stop = StopSignal()
+    if not quiet:
+        stop.install()
+    try:
+        metrics, data = run_offline(params, progress=progress, stop=stop)
+    finally:
+        stop.restore()
+    if stop.set:
+        metrics['signal'] = stop.signum
+    write_metrics(os.path.join(out_dir, 'metrics.json'), metrics)
     return metrics, data
 
 
-def _write_json(path, data):
+def write_metrics(path, metrics):
+    """Write metrics.json, with the version of mems_control that computed it."""
+    import mems_control
+    metrics.setdefault('version', mems_control.__version__)
     with open(path, 'w', encoding='utf-8') as fh:
-        json.dump(data, fh, indent=2)
+        json.dump(metrics, fh, indent=2)

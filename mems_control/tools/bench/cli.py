@@ -1,7 +1,16 @@
-"""`mems bench`: the loop's speed, each figure measured beside its baseline in the same run."""
+"""`mems bench`: the loop's speed, each figure measured beside its baseline in the same run.
+
+The table goes to stdout and the bench's own progress lines to stderr; what the nodes and
+libraries print while it runs (the nodes' [INFO] lines, written by rcutils to the process's
+stderr) goes to a log file (--log), so that neither mixes into the table.
+"""
 import argparse
+import contextlib
 import json
+import os
 import sys
+import tempfile
+import time
 
 import numpy as np
 
@@ -34,21 +43,55 @@ def add_arguments(parser):
                         help='history depth of the loop topics in the realtime runs (default 1)')
     parser.add_argument('--baseline-executor', choices=('single',), default='single',
                         help='executor of the realtime baseline runs')
+    parser.add_argument('--log', metavar='FILE',
+                        help='file for what the nodes print while the bench runs (default: '
+                        'mems_bench-<time>.log in the temporary folder)')
     parser.add_argument('--domain', type=int,
                         help='ROS_DOMAIN_ID of the realtime node processes (default: a '
                         'private one, 150 + pid %% 50)')
     return parser
 
 
+@contextlib.contextmanager
+def output_to(path):
+    """Send the process's stdout and stderr (file descriptors 1 and 2) to `path`.
+
+    Yields a text stream on the terminal's stderr, for the bench's own progress lines.
+    """
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = {fd: os.dup(fd) for fd in (1, 2)}
+    terminal = os.fdopen(os.dup(saved[2]), 'w', buffering=1)
+    with open(path, 'ab') as log_file:
+        try:
+            for fd in (1, 2):
+                os.dup2(log_file.fileno(), fd)
+            yield terminal
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            for fd, copy in saved.items():
+                os.dup2(copy, fd)
+                os.close(copy)
+            terminal.close()
+
+
 def cmd_bench(args):
     """Run the bench with the parsed `args`, print the table, write the JSON."""
-    def log(msg):
-        print(msg, file=sys.stderr, flush=True)
-    res = run_bench(quick=args.quick, realtime=not args.no_realtime, rates=tuple(args.rates),
-                    seconds=args.seconds, soak=args.soak, reliable=args.reliable,
-                    qos_depth=args.qos_depth, baseline_executor=args.baseline_executor,
-                    domain=args.domain, log=log, repeats=max(1, args.repeats),
-                    sweep=not getattr(args, 'no_sweep', False))
+    from mems_control.tools.kernel_cache import announce_compilation
+    announce_compilation()
+    log_path = args.log or os.path.join(tempfile.gettempdir(),
+                                        f'mems_bench-{time.strftime("%Y%m%d-%H%M%S")}.log')
+    with output_to(log_path) as terminal:
+        def log(msg):
+            print(msg, file=terminal, flush=True)
+        log(f'(what the nodes print goes to {log_path})')
+        res = run_bench(quick=args.quick, realtime=not args.no_realtime,
+                        rates=tuple(args.rates), seconds=args.seconds, soak=args.soak,
+                        reliable=args.reliable, qos_depth=args.qos_depth,
+                        baseline_executor=args.baseline_executor, domain=args.domain, log=log,
+                        repeats=max(1, args.repeats),
+                        sweep=not getattr(args, 'no_sweep', False))
     print(format_table(res))
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as fh:

@@ -1,7 +1,11 @@
 """The `mems` command line.
 
 Subcommands: `mems run SCENARIO`, `report`, `replay`, `compare`, `bench`, `sweep`,
-`scenarios`.
+`scenarios`. `mems` alone prints this help (exit 0); `mems --version` the version.
+
+Exit status: 0 done; 1 a run whose values are not finite, or that failed (another publisher
+on its topics, its wall-time limit); 2 refused arguments or configuration (one line on stderr,
+`mems: error: ...`); 128 + the signal's number after SIGINT (130, Ctrl-C) or SIGTERM.
 """
 import argparse
 import os
@@ -12,7 +16,13 @@ os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
 def build_parser():
     from mems_control.ros.runtime import EXECUTORS
-    parser = argparse.ArgumentParser(prog='mems', description='MEMS control over ROS 2')
+    import mems_control
+    parser = argparse.ArgumentParser(
+        prog='mems', description='MEMS control over ROS 2',
+        epilog='`mems` alone prints this help. Exit status: 0 done, 1 a run not finite or '
+        'failed, 2 refused arguments, 130 interrupted (Ctrl-C).')
+    parser.add_argument('--version', action='version',
+                        version=f'mems {mems_control.__version__}')
     sub = parser.add_subparsers(dest='command', required=True)
     run = sub.add_parser('run', help='closed-loop run of a scenario with metrics')
     run.add_argument('scenario', help='a scenario name in config/ (e.g. vdp_duffing) or a YAML')
@@ -20,7 +30,13 @@ def build_parser():
     run.add_argument('--realtime', action='store_true', help='wall-clock timing (default '
                      'lockstep)')
     run.add_argument('--duration', type=float, help='simulated time units to run')
-    run.add_argument('--executor', choices=EXECUTORS, default='events')
+    run.add_argument('--executor', choices=EXECUTORS, default='events',
+                     help="rclpy executor of the nodes: 'events' (EventsExecutor, the fast "
+                     "one; default) or 'single' (SingleThreadedExecutor)")
+    run.add_argument('--domain', type=int, metavar='N',
+                     help='ROS domain id of the run, where `ros2 topic ...` can see it '
+                     '(default: a free private domain of this host, which no other run and '
+                     'no other host sees)')
     run.add_argument('--set', action='append', metavar='NODE.PARAM=VALUE',
                      help="override a parameter (VALUE in YAML; NODE '*' for every node), "
                      "e.g. --set controller.rho=8 --set '*.input_mode=carrier'")
@@ -31,7 +47,7 @@ def build_parser():
     run.add_argument('--offline', action='store_true', help='the same loop without ROS '
                      '(no nodes, no topics, no bag): metrics.json only, at the speed of the '
                      'numerics (lockstep only)')
-    sub.add_parser('scenarios', help='list the scenarios in config/')
+    sub.add_parser('scenarios', help='list the scenarios in config/ with their description')
     _add_bag_commands(sub)
     from mems_control.tools.bench.cli import add_arguments as add_bench_arguments
     add_bench_arguments(sub.add_parser('bench', help='benchmark table (Riccati, ticks, '
@@ -70,30 +86,64 @@ def _add_bag_commands(sub):
 
 
 def main(argv=None):
-    args = build_parser().parse_args(argv)
+    """Run `mems` with `argv` (default: the command line); return the exit status."""
+    argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        if args.command == 'run':
-            from mems_control.tools.cli.run import cmd_run
-            return cmd_run(args)
-        if args.command in ('report', 'replay', 'compare'):
-            import importlib
-            module = importlib.import_module(f'mems_control.tools.cli.{args.command}')
-            return getattr(module, f'cmd_{args.command}')(args)
-        if args.command == 'sweep':
-            from mems_control.tools.sweep.cli import cmd_sweep
-            return cmd_sweep(args, argv)
-        if args.command == 'bench':
-            from mems_control.tools.bench.cli import cmd_bench
-            return cmd_bench(args)
-        if args.command == 'scenarios':
-            from mems_control.config.files import config_dir, scenario_names
-            print(f'{config_dir()}:')
-            for name in scenario_names():
-                print(f'  {name}')
-            return 0
-    except (ValueError, RuntimeError, FileNotFoundError) as exc:
-        print(f'error: {exc}', file=sys.stderr)
+        try:
+            code = _main(argv)
+        finally:
+            sys.stdout.flush()
+    except BrokenPipeError:     # `mems scenarios | head -1`: the reader has what it wanted
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
+    except KeyboardInterrupt:
+        print('mems: interrupted', file=sys.stderr)
+        return 130
+    return code
+
+
+def _error(exc):
+    text = ' '.join(str(exc).split('\n')) or type(exc).__name__
+    print(f'mems: error: {text}', file=sys.stderr)
+
+
+def _main(argv):
+    parser = build_parser()
+    if not argv:
+        parser.print_help()
+        return 0
+    args = parser.parse_args(argv)
+    from mems_control.config.schema import ConfigError
+    try:
+        return _dispatch(args, argv)
+    except BrokenPipeError:
+        raise
+    except (ConfigError, ValueError, OSError) as exc:
+        _error(exc)
         return 2
+    except RuntimeError as exc:
+        _error(exc)
+        return 1
+
+
+def _dispatch(args, argv):
+    if args.command == 'run':
+        from mems_control.tools.cli.run import cmd_run
+        return cmd_run(args)
+    if args.command in ('report', 'replay', 'compare'):
+        import importlib
+        module = importlib.import_module(f'mems_control.tools.cli.{args.command}')
+        return getattr(module, f'cmd_{args.command}')(args)
+    if args.command == 'sweep':
+        from mems_control.tools.sweep.cli import cmd_sweep
+        return cmd_sweep(args, argv)
+    if args.command == 'bench':
+        from mems_control.tools.bench.cli import cmd_bench
+        return cmd_bench(args)
+    if args.command == 'scenarios':
+        from mems_control.tools.cli.scenarios import cmd_scenarios
+        return cmd_scenarios(args)
     return 1
 
 

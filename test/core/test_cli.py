@@ -1,0 +1,122 @@
+"""The `mems` command line as a user meets it: refusals, help, version, scenarios, pipes.
+
+Each refusal runs `python -m mems_control.tools.cli.main` in a subprocess: exit 2, one line
+on stderr (`mems: error: ...`), no traceback. The kernels' modules are imported here first,
+so the subprocesses find numba's cache warm (a cold one adds one 'compiling kernels' line).
+"""
+import os
+import re
+import subprocess
+import sys
+
+import pytest
+
+import mems_control
+import mems_control.config.factories  # noqa: F401  (compiles the kernels: a warm cache)
+from mems_control.tools.cli.scenarios import description, first_sentence
+
+CLI = [sys.executable, '-m', 'mems_control.tools.cli.main']
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def _cli(*args, cwd=None, timeout=300):
+    return subprocess.run([*CLI, *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=timeout)
+
+
+def _assert_refused(proc, words):
+    lines = proc.stderr.splitlines()
+    assert proc.returncode == 2, (proc.returncode, proc.stderr)
+    assert 'Traceback' not in proc.stderr, proc.stderr
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith('mems: error: '), lines
+    assert words in lines[0], lines
+
+
+@pytest.mark.parametrize('args, words', [
+    (['--set', 'controller.rho=abc'], 'rho must be a number'),
+    (['--set', 'controller.nonexistent=1'], 'unknown parameter(s)'),
+    (['--set', 'controller.Q=[1,2]'], 'Q must be'),
+    (['--set', 'plant.dt=0'], 'dt must be > 0'),
+    (['--set', 'controller.method=foo'], "controller method 'foo'"),
+    (['--set', 'controller.rho=['], 'malformed value'),
+    (['--duration', '-5'], '--duration must be > 0'),
+    (['--duration', '-5', '--offline'], '--duration must be > 0'),
+    (['--domain', '300'], '--domain must be'),
+])
+def test_refused_run_arguments_are_one_line_and_exit_2(tmp_path, args, words):
+    proc = _cli('run', 'vdp_duffing', '--out', str(tmp_path / 'run'), *args, cwd=tmp_path)
+    _assert_refused(proc, words)
+    assert not (tmp_path / 'run').exists(), 'nothing is written for a refused run'
+
+
+def test_refused_out_scenario_and_yaml(tmp_path):
+    taken = tmp_path / 'a_file'
+    taken.write_text('x')
+    _assert_refused(_cli('run', 'vdp_duffing', '--offline', '--out', str(taken)),
+                    'a file of that name exists')
+    held = tmp_path / 'held'
+    held.mkdir()
+    (held / 'metrics.json').write_text('{}')
+    _assert_refused(_cli('run', 'vdp_duffing', '--offline', '--out', str(held)),
+                    'holds a run already')
+    _assert_refused(_cli('run', 'no_such_scenario', '--offline', cwd=tmp_path),
+                    "no scenario 'no_such_scenario'")
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('plant:\n  ros__parameters: [\n')
+    _assert_refused(_cli('run', str(bad), '--offline', cwd=tmp_path), 'malformed YAML')
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['a_file', 'bad.yaml', 'held']
+
+
+def test_no_arguments_print_the_help_and_exit_0():
+    proc = _cli()
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith('usage: mems') and 'scenarios' in proc.stdout
+    assert proc.stderr == ''
+
+
+def test_version_is_the_package_version():
+    with open(os.path.join(REPO, 'package.xml'), encoding='utf-8') as fh:
+        xml = re.search(r'<version>([^<]+)</version>', fh.read()).group(1).strip()
+    proc = _cli('--version')
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == f'mems {xml}' == f'mems {mems_control.__version__}'
+
+
+def test_run_help_describes_the_executor_and_the_domain():
+    out = _cli('run', '--help').stdout
+    assert 'EventsExecutor' in out and 'SingleThreadedExecutor' in out
+    assert '--domain' in out and 'private domain' in out
+
+
+def test_scenarios_show_a_description_each():
+    proc = _cli('scenarios')
+    assert proc.returncode == 0, proc.stderr
+    rows = proc.stdout.splitlines()[1:]
+    assert len(rows) >= 10
+    described = dict(row.strip().split(None, 1) for row in rows)
+    assert described['vdp_duffing'].startswith('Coupled Van der Pol-Duffing MEMS')
+    assert described['vdp_setpoint2'] == 'Setpoint 2 (cf. Fig. 6.12, 6.17b): constant x1_d = 0.5.'
+    assert all(text.endswith(('.', ')', '…')) for text in described.values()), described
+
+
+def test_first_sentence_skips_abbreviations(tmp_path):
+    assert first_sentence('A (cf. Fig. 2). B.') == 'A (cf. Fig. 2).'
+    assert first_sentence('no full stop') == 'no full stop'
+    path = tmp_path / 's.yaml'
+    path.write_text('# First line goes\n# on here. Second.\nplant: {}\n# not this\n')
+    assert description(str(path)) == 'First line goes on here.'
+    path.write_text('plant: {}\n')
+    assert description(str(path)) == ''
+
+
+def test_a_closed_pipe_ends_the_listing_quietly():
+    """`mems scenarios | head -1`: the reader is gone before mems writes; no BrokenPipeError."""
+    read, write = os.pipe()
+    proc = subprocess.Popen([*CLI, 'scenarios'], stdout=write, stderr=subprocess.PIPE,
+                            text=True)
+    os.close(write)
+    os.close(read)              # the reader left before a line was written
+    _, err = proc.communicate(timeout=120)
+    assert 'BrokenPipeError' not in err and 'Traceback' not in err, err
+    assert proc.returncode == 0, err
