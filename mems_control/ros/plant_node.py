@@ -141,7 +141,7 @@ class PlantNode(LoopNode):
 
     def _recorder_ready(self):
         """Return True without `wait_for_recorder`, or once it has every loop topic."""
-        name = self.params.values['wait_for_recorder']
+        name = self.params.values.get('wait_for_recorder', '')
         if not name:
             return True
         recorder, missing = recorder_missing(self, name, {
