@@ -1,4 +1,15 @@
-"""The controller's parameter schema per method and the controller built from its values."""
+"""The controller's parameter schema per method, the controller built from its values, updates.
+
+ρ is checked against ρ_min by one function wherever it is set (`rho_refusal`): at start-up
+(`controller_from_values`, the node's configure and `mems run --offline` alike) at the
+initial operating point, and at runtime (`update_hinf`) at the last tick's estimate; both
+refuse with the same reason. A runtime update rebuilds only what the changed values touch
+(the model, the flat setpoint) and bisects ρ_min only when ρ, Q, r, the method or the model
+changed.
+"""
+import copy
+import dataclasses
+
 from mems_control.config import actuator_methods
 from mems_control.config.models import loop_io_specs, model_from_values, model_param_specs
 from mems_control.config.schema import ConfigError, Param
@@ -51,15 +62,17 @@ def controller_params(model_name):
         Param('Q', [1.0] * n, 'State weight Q of (6.111) (n diagonal or n² entries).',
               'float_list'),
         Param('r', 0.01, 'Input weight r of (6.111)-(6.112).', lo=0.0, lo_open=True),
-        Param('rho', 6.0, 'Attenuation level ρ of (6.111); must exceed ρ_min.', lo=0.0,
-              lo_open=True),
+        Param('rho', 6.0, 'Attenuation level ρ of (6.111); must exceed ρ_min at the operating '
+              'point (checked at start-up at x̂ = 0 and at every change at the last estimate).',
+              lo=0.0, lo_open=True),
         Param('feedforward', True, 'Add the flatness feed-forward (6.127).', 'bool'),
         Param('u_max', 50.0, 'Voltage limit |u| <= u_max.', lo=0.0, lo_open=True),
         Param('ff_gate', 0.2, 'Carrier mode: no feed-forward where |cos ντ| < ff_gate.',
               lo=0.0, hi=1.0),
         *reference_params(),
-        Param('rho_min_period', 5.0, 'Wall seconds between ρ_min evaluations for /diagnostics '
-              '(0: off; a ρ change is checked at once).',
+        Param('rho_min_period', 5.0, 'Seconds between ρ_min evaluations for /diagnostics, '
+              'of simulated time or wall time as diagnostics_clock says (0: off; a ρ change '
+              'is checked at once).',
               lo=0.0, hi=3600.0, read_only=True),
         *guard_params(),
         *loop_io_specs(),
@@ -81,18 +94,77 @@ def reference_from_values(v):
     return Reference.from_dict({f: v[f'reference.{f}'] for f in REFERENCE_FIELDS})
 
 
+def rho_refusal(ctrl, rho, Q=None, r=None, model=None):
+    """Return why `rho` cannot work at the controller's operating point, or None.
+
+    ρ must exceed ρ_min of (6.111) (`HInfController.rho_min`: the (6.80) test, bisected) at
+    the operating point: the last tick's estimate, x̂ = 0 before the first one (start-up).
+    `Q`, `r`, `model`: the candidate values (default: the controller's).
+    """
+    probe = ctrl
+    if model is not None and model is not ctrl.model:
+        probe = copy.copy(ctrl)       # rho_min reads only the model, Q, r and the estimate
+        probe.model = model
+    bound = probe.rho_min(Q=Q, r=r)
+    if rho > bound.rho_min:
+        return None
+    return (f'rho={rho} is below rho_min={bound.rho_min:.4g} at the current operating point: '
+            '(6.111) has no positive semi-definite stabilizing solution')
+
+
+def check_rho(ctrl, v, Q=None, model=None):
+    """Raise ValueError with `rho_refusal`'s reason if method hinf cannot work with `v`'s ρ."""
+    if v['method'] != 'hinf':
+        return
+    reason = rho_refusal(ctrl, v['rho'], Q, v['r'], model)
+    if reason:
+        raise ValueError(reason)
+
+
 def controller_from_values(model_name, v):
     """Return the controller of a full set of controller values (ValueError if invalid).
 
-    The node builds it so at start-up, and so does `mems run --offline`.
+    The node builds it so at start-up, and so does `mems run --offline`; an H∞ controller
+    whose ρ is below ρ_min at the initial operating point is refused (`check_rho`).
     """
     if v['method'] == 'adaptive_fuzzy':
         return actuator_methods.build_controller(v)
     model = model_from_values(model_name, v)
-    return HInfController(model, FlatSetpoint(model, reference_from_values(v)),
+    ctrl = HInfController(model, FlatSetpoint(model, reference_from_values(v)),
                           weight_matrix('Q', v['Q'], model.n), v['r'], v['rho'],
                           v['method'], v['feedforward'], v['u_max'], v['ff_gate'],
                           slew_rate=v['slew_rate'])
+    check_rho(ctrl, v)
+    return ctrl
+
+
+def model_names(model_name):
+    """Return the names of the values the model is built from (`model_from_values`)."""
+    return {'input_mode', *(f.name for f in dataclasses.fields(MODELS[model_name]().params))}
+
+
+def update_hinf(ctrl, model_name, old, new):
+    """Apply the controller values `new` (committed: `old`) to a running `HInfController`.
+
+    Only what changed is rebuilt: the model when one of its values changed, the flat setpoint
+    when the model or the reference did, Q when Q did; ρ_min is bisected (`check_rho`) only
+    when ρ, Q, r, the method or the model changed. ValueError to refuse, before anything is
+    applied.
+    """
+    changed = {name for name, value in new.items() if old.get(name) != value}
+    model = ctrl.model
+    if changed & model_names(model_name):
+        model = model_from_values(model_name, new)
+    setpoint = ctrl.setpoint
+    if model is not ctrl.model or any(name.startswith('reference.') for name in changed):
+        setpoint = FlatSetpoint(model, reference_from_values(new))
+    Q = weight_matrix('Q', new['Q'], model.n) if 'Q' in changed else ctrl.Q
+    if model is not ctrl.model or changed & {'rho', 'Q', 'r', 'method'}:
+        check_rho(ctrl, new, Q, model)
+    ctrl.model, ctrl.setpoint, ctrl.Q, ctrl.r, ctrl.rho = model, setpoint, Q, new['r'], new['rho']
+    ctrl.set_method(new['method'])
+    ctrl.feedforward, ctrl.u_max, ctrl.ff_gate = new['feedforward'], new['u_max'], new['ff_gate']
+    ctrl.slew.rate = new['slew_rate']
 
 
 DEFAULT_METHOD = 'hinf'

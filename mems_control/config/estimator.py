@@ -40,8 +40,8 @@ def estimator_params(model_name, method='hinf_kf'):
     x0 = [0.0] * n
     return [
         *common_params(model_name, method),
-        Param('dt', 0.01, 'Sampling period Ts (normalized time).', lo=0.0, lo_open=True,
-              read_only=True),
+        Param('dt', 0.01, "Sampling period Ts (normalized time); equal to the plant's dt.",
+              lo=0.0, lo_open=True, read_only=True),
         Param('substeps', 10, 'RK4 sub-steps of the state propagation per period.', 'int',
               lo=1, hi=100000, read_only=True),
         Param('measured', list(cls.default_measured), 'Measured state variables.', 'str_list',

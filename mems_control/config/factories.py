@@ -34,17 +34,29 @@ def node_specs(node, model_name, given):
     return cn.controller_specs(model_name, method)
 
 
+def _all_specs():
+    for model_name in MODELS:
+        yield from plant_params(model_name)
+        for method in en.methods(model_name):
+            yield from en.estimator_params(model_name, method)
+        for method in cn.methods(model_name):
+            yield from cn.controller_specs(model_name, method)
+
+
 @functools.lru_cache(maxsize=None)
 def loop_parameter_names():
     """Return every parameter name of a loop node, over all models and methods."""
-    names = set()
-    for model_name in MODELS:
-        names.update(p.name for p in plant_params(model_name))
-        for method in en.methods(model_name):
-            names.update(p.name for p in en.estimator_params(model_name, method))
-        for method in cn.methods(model_name):
-            names.update(p.name for p in cn.controller_specs(model_name, method))
-    return frozenset(names)
+    return frozenset(p.name for p in _all_specs())
+
+
+@functools.lru_cache(maxsize=None)
+def loop_parameter_specs():
+    """Return {name: Param} of every loop node's parameters, over all models and methods.
+
+    A name has one kind wherever it is declared (test_config_types checks it), so the spec
+    tells a value's type without knowing the node's model or method.
+    """
+    return {p.name: p for p in _all_specs()}
 
 
 def loop_values(params, namespace='/'):
@@ -68,16 +80,25 @@ def loop_values(params, namespace='/'):
 def loop_objects(params, namespace='/'):
     """Return (PlantSimulator, estimator, controller, steps) of a merged parameter dict.
 
-    `params` holds the sections of `tools.session.prepare_params`; ConfigError or ValueError
-    if invalid.
+    `params` holds the sections of `tools.session.prepare_params`; ConfigError where a node
+    refuses its values (the node's own message: a factory's ValueError, e.g. ρ below ρ_min),
+    ValueError without a finite duration.
     """
     v = loop_values(params, namespace)
     model_name = v['plant']['model']
-    sim = simulator_from_values(model_name, v['plant'])
-    est = en.estimator_from_values(model_name, v['estimator'])
-    ctrl = cn.controller_from_values(model_name, v['controller'])
+    sim = _build('plant', simulator_from_values, model_name, v)
+    est = _build('estimator', en.estimator_from_values, model_name, v)
+    ctrl = _build('controller', cn.controller_from_values, model_name, v)
     if hasattr(ctrl, 'attach'):       # the adaptive law reads the flat estimate in process
         ctrl.attach(est)
     if not v['plant']['duration'] > 0:
         raise ValueError('an offline run needs a finite duration: set plant duration')
     return sim, est, ctrl, int(round(v['plant']['duration'] / v['plant']['dt']))
+
+
+def _build(node, factory, model_name, values):
+    """Return `factory(model_name, values[node])`; its ValueError as the node reports it."""
+    try:
+        return factory(model_name, values[node])
+    except ValueError as exc:
+        raise ConfigError(f'invalid parameter for node {node!r}: {exc}') from None

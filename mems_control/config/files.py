@@ -26,11 +26,22 @@ PACKAGE = 'mems_control'
 RUN_SECTION = 'mems_run'
 
 
+class ParamsLoader(yaml.SafeLoader):
+    """PyYAML's safe loader reading numbers as rcl does: ``1e-5`` (no dot) is a double.
+
+    YAML 1.1 makes it a string; rcl's parameter-file parser, and so every node, a double.
+    """
+
+
+ParamsLoader.add_implicit_resolver(
+    'tag:yaml.org,2002:float', re.compile(r'^[-+]?[0-9]+[eE][-+]?[0-9]+$'), list('-+0123456789'))
+
+
 def load_params_file(path):
     """Read a ROS parameter YAML as {node: {'ros__parameters': {...}}}; ValueError if not."""
     try:
         with open(path, encoding='utf-8') as fh:
-            data = yaml.safe_load(fh)
+            data = yaml.load(fh, Loader=ParamsLoader)
     except OSError as exc:
         raise ValueError(f'cannot read parameter file {path}: {exc.strerror}') from None
     except yaml.YAMLError as exc:
@@ -154,9 +165,15 @@ def node_parameters(params, node, namespace='/'):
 def set_parameter(params, node, name, value):
     """Give node `node` parameter `name` (dotted) = `value` in `params`, as rcl will read it.
 
-    The value goes into the node's own section, which moves after a wildcard section that
-    gives the same name (a later section wins).
+    The value is first given the parameter's type (`Param.convert`): an integer typed on the
+    command line (``--set controller.rho=7``) becomes the double a double parameter takes. It
+    goes into the node's own section, which moves after a wildcard section that gives the
+    same name (a later section wins).
     """
+    from mems_control.config.factories import loop_parameter_specs   # it imports this module
+    spec = loop_parameter_specs().get(name)
+    if spec is not None:
+        value = spec.convert(value)
     section = params[node]['ros__parameters']
     *path, leaf = name.split('.')
     for part in path:

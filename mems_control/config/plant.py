@@ -21,10 +21,12 @@ def plant_params(model_name):
     s = DEVICE_SAMPLING[model_name]
     return [
         *model_param_specs(model_name),
-        Param('dt', s['dt'], 'Sampling period Ts (normalized time).', lo=0.0, lo_open=True,
-              hi=10.0),
+        # read-only: the estimator propagates its own Ts and sub-steps (read-only there), so
+        # a runtime change here could not be carried to it; set both at start-up
+        Param('dt', s['dt'], 'Sampling period Ts (normalized time); equal to the '
+              "estimator's dt.", lo=0.0, lo_open=True, hi=10.0, read_only=True),
         Param('substeps', s['substeps'], 'RK4 sub-steps per sampling period.', 'int', lo=1,
-              hi=100000),
+              hi=100000, read_only=True),
         Param('measured', list(cls.default_measured), 'Measured state variables.', 'str_list',
               read_only=True),
         Param('initial_state', s['initial_state'], 'Initial state.', 'float_list',

@@ -1,12 +1,27 @@
 """Parameters of a ROS node from the config schema (`config.schema.Param`).
 
-`ParameterSet` declares a node's specs (description and range in the `ParameterDescriptor`,
-read-only where a value fixes dimensions), refuses unknown names in the parameter file,
-validates the initial values as one batch (a `ConfigError` at start-up) and validates every
-later change before it takes effect: the node's `apply(values)` builds its new objects from the
-candidate values and raises ValueError to refuse; only when it returns are the values
-committed, so a batch is applied whole or not at all and a refused change leaves the old values
-and the loop running.
+`ParameterSet` declares a node's specs (description, type and range in the
+`ParameterDescriptor`, read-only where a value fixes dimensions or a runtime change could not
+be carried to every node), refuses unknown names in the parameter file, validates the initial
+values as one batch (a `ConfigError` at start-up) and validates every later change before it
+takes effect: the node's `apply(values)` builds its new objects from the candidate values and
+raises ValueError to refuse; only when it returns are the values committed, so a batch is
+applied whole or not at all and a refused change leaves the old values and the loop running.
+
+Types are static (``dynamic_typing=False``, the descriptor's `type` set from the spec's kind):
+a double parameter refuses an integer with rclpy's standard error (``ros2 param set
+/controller rho 7`` -> "Wrong parameter type, expected 'Type.DOUBLE' got 'Type.INTEGER'";
+set ``7.0``), and a parameter never changes its type. An integer in the parameter file for a
+double is refused at start-up with the name and the fix (`Param.check_type`), as rcl would
+refuse it. A double is not widened from an integer silently: ROS's own tools (``ros2 param
+dump``/``load``, launch files) always write a double as ``7.0``, and every node of the loop
+then reads the same type from the same file.
+
+A change that leaves every value as it is (``ros2 param load`` of a ``ros2 param dump``: one
+`SetParameters` request whose parameters rclpy hands to the callback one at a time) is
+accepted without calling `apply`: nothing is rebuilt, the loop is not disturbed. Read-only
+parameters are refused by rclpy even at their current value ("Trying to set a read-only
+parameter"), as for any ROS node.
 
 The node is built with ``automatically_declare_parameters_from_overrides=True``: rclpy then
 declares every name of the parameter file (and of ``parameter_overrides``) at once, which is
@@ -18,7 +33,7 @@ import math
 from typing import Callable, Sequence
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+                                ParameterType, SetParametersResult)
 from rclpy.exceptions import ParameterException
 
 from mems_control.config.factories import loop_parameter_names
@@ -28,13 +43,20 @@ from mems_control.config.schema import ConfigError, Param, refuse_unknown
 # declared by rclpy itself on every node
 RCLPY_PARAMETERS = ('use_sim_time', 'start_type_description_service')
 
+# the ROS type of each schema kind
+ROS_TYPES = {'float': ParameterType.PARAMETER_DOUBLE, 'int': ParameterType.PARAMETER_INTEGER,
+             'bool': ParameterType.PARAMETER_BOOL, 'str': ParameterType.PARAMETER_STRING,
+             'float_list': ParameterType.PARAMETER_DOUBLE_ARRAY,
+             'str_list': ParameterType.PARAMETER_STRING_ARRAY}
+
 
 def descriptor(param):
-    """Return the ParameterDescriptor of a schema `Param`: description, read-only, range."""
+    """Return the ParameterDescriptor of a schema `Param`: description, type, read-only, range."""
     text = param.description
     if param.choices:
         text += f' One of: {", ".join(param.choices)}.'
-    d = ParameterDescriptor(description=text, read_only=param.read_only, dynamic_typing=True)
+    d = ParameterDescriptor(description=text, type=ROS_TYPES[param.kind],
+                            read_only=param.read_only, dynamic_typing=False)
     if param.kind in ('float', 'int') and (param.lo is not None or param.hi is not None):
         # a one-sided bound is open on the other side; an open lower bound (lo < value)
         # shows as lo here and is refused by `coerce`
@@ -67,10 +89,12 @@ class ParameterSet:
         try:
             for p in specs:
                 if p.name in given:       # our own check first: the clearer message
+                    p.check_type(given[p.name].value)
                     p.coerce(given[p.name].value)
                     node.undeclare_parameter(p.name)
+                # the default in its kind's Python type: rclpy takes the declared type from it
                 values[p.name] = p.coerce(
-                    node.declare_parameter(p.name, p.default, descriptor(p)).value)
+                    node.declare_parameter(p.name, p.coerce(p.default), descriptor(p)).value)
             apply(values)
         except (ValueError, ParameterException) as exc:
             raise ConfigError(f'invalid parameter for node {node.get_name()!r}: {exc}') from None
@@ -103,7 +127,8 @@ class ParameterSet:
                         continue
                     raise ValueError(f'unknown parameter {prm.name!r}')
                 candidate[prm.name] = spec.coerce(prm.value)
-            self.apply(candidate)
+            if candidate != self.values:      # an unchanged value rebuilds nothing
+                self.apply(candidate)
         except ValueError as exc:
             self.node.get_logger().warning(f'parameter change refused: {exc}')
             return SetParametersResult(successful=False, reason=str(exc))
