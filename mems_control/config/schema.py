@@ -114,6 +114,7 @@ class Param:
 
 # a number as rcl's parameter-file parser reads it (strtod), exponent without a dot included
 NUMBER = re.compile(r'[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?')
+INTEGER = re.compile(r'[-+]?\d+')
 
 
 def _is_int(value):
@@ -121,8 +122,9 @@ def _is_int(value):
 
 
 def _double(value):
-    """Return an integer or a number's text as a float; anything else unchanged."""
-    if _is_int(value) or (isinstance(value, str) and NUMBER.fullmatch(value.strip())):
+    """Return an integer, or a text rcl reads as a double, as a float; else `value` unchanged."""
+    if _is_int(value) or (isinstance(value, str) and NUMBER.fullmatch(value.strip())
+                          and not INTEGER.fullmatch(value.strip())):
         return float(value)
     return value
 

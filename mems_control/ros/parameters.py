@@ -17,6 +17,14 @@ refuse it. A double is not widened from an integer silently: ROS's own tools (``
 dump``/``load``, launch files) always write a double as ``7.0``, and every node of the loop
 then reads the same type from the same file.
 
+One exception, for a double written in exponent form: rclpy's ``ros2 param load`` (and
+``ros2 param set /estimator theta 1e-3``) parse values with PyYAML, which reads ``1e-06`` as
+a string where rcl's parameter-file parser, and the ``--params-file`` that started the node,
+read a double (ros2/rclpy#1672, ros2/ros2cli#834; ``ros2 param dump`` writes such values as
+``1.0e-06``, which the load's ``str()`` turns back into ``1e-06``). A string that rcl would
+read as a number is therefore taken as the double it means, for a double parameter only,
+before rclpy's type check (a pre-set callback); any other string, and any integer, is refused.
+
 A change that leaves every value as it is (``ros2 param load`` of a ``ros2 param dump``: one
 `SetParameters` request whose parameters rclpy hands to the callback one at a time) is
 accepted without calling `apply`: nothing is rebuilt, the loop is not disturbed. Read-only
@@ -35,6 +43,7 @@ from typing import Callable, Sequence
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 from rclpy.exceptions import ParameterException
+from rclpy.parameter import Parameter
 
 from mems_control.config.factories import loop_parameter_names
 from mems_control.config.schema import ConfigError, Param, refuse_unknown
@@ -48,6 +57,8 @@ ROS_TYPES = {'float': ParameterType.PARAMETER_DOUBLE, 'int': ParameterType.PARAM
              'bool': ParameterType.PARAMETER_BOOL, 'str': ParameterType.PARAMETER_STRING,
              'float_list': ParameterType.PARAMETER_DOUBLE_ARRAY,
              'str_list': ParameterType.PARAMETER_STRING_ARRAY}
+# the string types in which rclpy's tools send a double written 1e-06 (see above)
+TEXT_TYPES = {'float': (Parameter.Type.STRING,), 'float_list': (Parameter.Type.STRING_ARRAY,)}
 
 
 def descriptor(param):
@@ -102,7 +113,7 @@ class ParameterSet:
         node.add_on_set_parameters_callback(self._on_set)
         # every set attempt passes the pre-set callback, only an applied one the post-set one:
         # refusals by rclpy itself (read-only, undeclared, descriptor range) count as well
-        node.add_pre_set_parameters_callback(self._count_attempt)
+        node.add_pre_set_parameters_callback(self._pre_set)
         node.add_post_set_parameters_callback(self._count_applied)
 
     @property
@@ -110,9 +121,21 @@ class ParameterSet:
         """Parameter changes refused so far, whatever refused them."""
         return self._attempts - self._accepted
 
-    def _count_attempt(self, params):
+    def _pre_set(self, params):
+        """Count the attempt; give a double parameter the double its number text means."""
         self._attempts += 1
-        return params
+        return [self._as_double(prm) for prm in params]
+
+    def _as_double(self, prm):
+        spec = self.specs.get(prm.name)
+        if spec is None or prm.type_ not in TEXT_TYPES.get(spec.kind, ()):
+            return prm
+        value = spec.convert(prm.value)
+        if isinstance(value, float):
+            return Parameter(prm.name, Parameter.Type.DOUBLE, value)
+        if isinstance(value, list) and all(isinstance(v, float) for v in value):
+            return Parameter(prm.name, Parameter.Type.DOUBLE_ARRAY, value)
+        return prm
 
     def _count_applied(self, params):
         self._accepted += 1

@@ -78,8 +78,8 @@ def parts(ctrl):
     ({'Q': [2.0, 1.0, 1.0, 1.0]}, (False, False, True), True),
     ({'method': 'lqr'}, (False, False, False), False),      # lqr: no ρ_min to clear
     ({'gamma1': 0.6}, (True, True, False), True)])
-def test_an_update_rebuilds_and_bisects_only_for_what_changed(monkeypatch, change, rebuilt,
-                                                               bisected):
+def test_an_update_rebuilds_and_bisects_only_for_what_changed(
+        monkeypatch, change, rebuilt, bisected):
     ctrl, old = running_controller()
     before = parts(ctrl)
     count = Counted(monkeypatch)

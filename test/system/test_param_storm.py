@@ -88,7 +88,7 @@ def requests(session, rng):
     if kind == 11:
         return 'controller', [P('bogus_gain', value=1.0)], False, False, ('undeclared',)
     if kind == 12:
-        return 'controller', [P('rho', value='eight')], False, False, ('rho', 'number')
+        return 'controller', [P('rho', value='eight')], False, False, ('Wrong parameter type',)
     if kind == 13:
         return 'estimator', [P('theta', value=1e6)], False, False, ('theta',)
     if kind == 14:   # a valid ρ with a wrong-size Q, at once: neither applied
