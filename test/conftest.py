@@ -5,22 +5,18 @@ private ROS domain (`ros_domain`, autouse there through their own conftest.py); 
 needs no ROS. The node-process helpers live in test/proc_helpers.py, imported only here; the
 tests get them as the fixtures below.
 """
-import contextlib
-import fcntl
 import functools
 import os
 import pathlib
-import tempfile
 
 import pytest
 
 import proc_helpers
+from mems_control.tools.domain import claimed_domain   # shared with `mems run`
 
 TEST_DIR = pathlib.Path(__file__).resolve().parent
 REPO = str(TEST_DIR.parent)
 FOLDER_MARKERS = {'ros': 'ros', 'system': 'system'}
-# the domain ids whose DDS ports stay below the ephemeral range
-DOMAIN_IDS = range(1, 102)
 
 
 def pytest_collection_modifyitems(config, items):
@@ -32,26 +28,6 @@ def pytest_collection_modifyitems(config, items):
             continue
         if folder in FOLDER_MARKERS:
             item.add_marker(FOLDER_MARKERS[folder])
-
-
-@contextlib.contextmanager
-def claimed_domain():
-    """Yield the first domain id in DOMAIN_IDS whose lock file this process can hold.
-
-    The lock is held until the context ends: two test runs on one machine never share a
-    domain.
-    """
-    for domain in DOMAIN_IDS:
-        path = os.path.join(tempfile.gettempdir(), f'mems_control_ros_domain_{domain}.lock')
-        with open(path, 'w') as fh:
-            try:
-                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:
-                continue
-            yield domain
-            return
-    raise RuntimeError(f'no free ROS domain id in {DOMAIN_IDS.start}..{DOMAIN_IDS.stop - 1} '
-                       'for the tests')
 
 
 @pytest.fixture(scope='session')

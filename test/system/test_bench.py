@@ -22,6 +22,7 @@ def test_mems_bench_quick_writes_the_table_and_valid_json(tmp_path, node_env):
         env=node_env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert 'Traceback' not in proc.stderr, proc.stderr[-3000:]
+    assert '[INFO]' not in proc.stdout + proc.stderr, 'the nodes print to the bench log file'
     for needle in ('per-tick Riccati', 'controller tick', 'H-inf KF step', 'lockstep',
                    'realtime, three processes', 'targets:'):
         assert needle in proc.stdout, (needle, proc.stdout)

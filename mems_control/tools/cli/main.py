@@ -132,6 +132,9 @@ def _dispatch(args, argv):
         from mems_control.tools.cli.run import cmd_run
         return cmd_run(args)
     if args.command in ('report', 'replay', 'compare'):
+        if args.command == 'replay':      # builds an estimator: its kernels
+            from mems_control.tools.kernel_cache import announce_compilation
+            announce_compilation()
         import importlib
         module = importlib.import_module(f'mems_control.tools.cli.{args.command}')
         return getattr(module, f'cmd_{args.command}')(args)
