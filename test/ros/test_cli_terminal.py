@@ -1,9 +1,8 @@
 """`mems run` on a terminal: the progress bar, with the nodes' log lines kept off its line.
 
 The run's stderr is a pseudo-terminal. The bar is redrawn in place (a carriage return); a
-node's log line
-starts with a carriage return and an erase-line (rcutils' format, set by `mems run`),
-so it replaces the bar instead of being appended to it.
+node's log line starts with a carriage return and an erase-line (rcutils' format, set by
+`mems run`), so it replaces the bar instead of being appended to it.
 """
 import os
 import pty
