@@ -63,6 +63,8 @@ def run_offline(params, progress=None, stop=None):
     out = run_chunked(sim, est, ctrl, steps, progress, stop)
     wall = time.monotonic() - t0
     n = out['t'].size
+    if n == 0 and out['stop'] == 'interrupted':
+        raise KeyboardInterrupt('interrupted before the first tick')
     metrics = run_metrics(
         sim.model.state_names, out['t'], out['x'], out['x_hat'], out['x_d'], out['u'],
         infeasible_ticks=getattr(ctrl, 'infeasible_ticks', 0),

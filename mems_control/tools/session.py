@@ -364,6 +364,8 @@ def run_closed_loop(params, out_dir=None, executor='events', timeout=None, quiet
                 wall = time.monotonic() - t0
                 session.drain()
                 session.finish_recording()
+            if stop.set and not session.collector.data['voltage_command']:
+                raise KeyboardInterrupt('interrupted before the first tick')
             metrics, data = session.metrics(wall, interrupted=stop.set)
     finally:
         stop.restore()      # a second Ctrl-C now interrupts the figures

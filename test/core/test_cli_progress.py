@@ -163,3 +163,10 @@ def test_chunked_offline_loop_equals_one_run_loop_call(steps):
     for key in ('t', 'x', 'x_hat', 'x_d', 'u'):
         assert np.array_equal(chunked[key], whole[key]), key
     assert len(seen) == -(-steps // 200) and seen == sorted(seen)
+
+
+def test_an_offline_run_stopped_before_its_first_tick_is_an_interruption():
+    class _Set:
+        set = True
+    with pytest.raises(KeyboardInterrupt):
+        run_offline(prepare_params('vdp_duffing', duration=1.0), stop=_Set())
