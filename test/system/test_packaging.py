@@ -9,8 +9,10 @@ a `timeout` mark when pytest-timeout is installed.
 import ast
 import configparser
 import glob
+import json
 import os
 import pathlib
+import re
 import shutil
 import signal
 import subprocess
@@ -31,10 +33,15 @@ except ImportError:      # no plugin: the subprocess timeouts below bound the te
     def slow(f):
         return f
 
-EXEC_DEPENDS = {'rclpy', 'std_msgs', 'sensor_msgs', 'diagnostic_msgs', 'rosgraph_msgs',
-                'rcl_interfaces', 'python3-numpy', 'python3-scipy'}
+EXEC_DEPENDS = {'rclpy', 'lifecycle_msgs', 'std_msgs', 'sensor_msgs', 'diagnostic_msgs',
+                'rosgraph_msgs', 'rcl_interfaces', 'builtin_interfaces', 'ament_index_python',
+                'launch', 'launch_ros', 'python3-numpy', 'python3-scipy', 'python3-yaml',
+                'python3-matplotlib', 'python3-ruamel.yaml'}
+# pip-only dependencies: package.xml names each in a comment
+PIP_ONLY = ('rosbags', 'mcap', 'filterpy', 'numba')
+LAUNCH_FILES = ('device.launch.py', 'fleet.launch.py')
 EXECUTABLES = ('mems_plant', 'mems_estimator', 'mems_controller', 'mems')
-COPY = ('package.xml', 'setup.py', 'setup.cfg', 'resource', 'config', 'mems_sim',
+COPY = ('package.xml', 'setup.py', 'setup.cfg', 'resource', 'config', 'launch', 'mems_sim',
         'mems_control')
 # rosdep keys of the imported modules that have one (a ROS package's key is its name)
 ROSDEP_KEYS = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'yaml': 'python3-yaml',
@@ -42,7 +49,8 @@ ROSDEP_KEYS = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'yaml': 'pyth
                'pytest': 'python3-pytest', 'hypothesis': 'python3-hypothesis',
                'flake8': 'python3-flake8', 'pydocstyle': 'python3-pydocstyle'}
 ROS_PACKAGES = {'rclpy', 'ament_index_python', 'builtin_interfaces', 'rcl_interfaces',
-                'diagnostic_msgs', 'rosgraph_msgs', 'sensor_msgs', 'std_msgs'}
+                'diagnostic_msgs', 'rosgraph_msgs', 'sensor_msgs', 'std_msgs', 'lifecycle_msgs',
+                'launch', 'launch_ros'}
 # imported, but not declared in package.xml, and why
 UNDECLARED = {'rosbags': 'no rosdep key: pip (README)', 'mcap': 'no rosdep key: pip (README)',
               'filterpy': 'no rosdep key: pip (README)',
@@ -68,6 +76,55 @@ def test_package_xml():
     assert root.findtext('export/build_type') == 'ament_python'
     for tag in ('version', 'description', 'maintainer', 'license'):
         assert (root.findtext(tag) or '').strip(), f'package.xml needs <{tag}>'
+
+
+def test_package_xml_names_the_pip_only_dependencies_in_a_comment():
+    text = pathlib.Path(REPO, 'package.xml').read_text(encoding='utf-8')
+    comments = ' '.join(re.findall(r'<!--(.*?)-->', text, re.S))
+    for name in PIP_ONLY:
+        assert re.search(rf'\b{name}\b', comments), f'package.xml: no comment on {name}'
+        assert name not in declared('exec_depend', 'depend', 'test_depend'), name
+
+
+def setup_keyword(name):
+    """Return the literal value of keyword `name` in setup.py's setup() call."""
+    tree = ast.parse(pathlib.Path(REPO, 'setup.py').read_text(encoding='utf-8'))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.keyword) and node.arg == name:
+            return ast.literal_eval(node.value)
+    raise AssertionError(f'setup.py has no {name}=')
+
+
+def test_versions_agree():
+    root = ET.parse(os.path.join(REPO, 'package.xml')).getroot()
+    assert setup_keyword('version') == root.findtext('version').strip()
+    assert setup_keyword('python_requires') == '>=3.11'
+    # scripts/venv.sh accepts the Python versions of the Jazzy wheels: 3.11 to 3.13
+    venv = pathlib.Path(REPO, 'scripts', 'venv.sh').read_text(encoding='utf-8')
+    assert '(3, 11) <= sys.version_info[:2] <= (3, 13)' in venv
+
+
+def test_pip_requirements_name_the_common_interfaces_meta_package():
+    lines = pathlib.Path(REPO, 'requirements-ros.txt').read_text(encoding='utf-8').splitlines()
+    reqs = {ln.split('#')[0].strip() for ln in lines} - {''}
+    assert 'ros-jazzy-common-interfaces' in reqs and 'ros-jazzy-rclpy[fastrtps]' in reqs
+    assert 'ros-jazzy-lifecycle-msgs' in reqs
+
+
+def test_setup_installs_the_launch_files():
+    files = dict(setup_keyword_data_files())
+    assert sorted(os.path.basename(f) for f in files[f'share/{PKG}/launch']) == sorted(
+        LAUNCH_FILES)
+
+
+def setup_keyword_data_files():
+    """Return setup.py's data_files with the globs expanded (in the repository)."""
+    p = subprocess.run([sys.executable, '-c', (
+        'import setuptools, json, runpy\n'
+        'setuptools.setup = lambda **kw: print(json.dumps(kw["data_files"]))\n'
+        'runpy.run_path("setup.py")')], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    return json.loads(p.stdout)
 
 
 def imported_modules(*folders):
@@ -167,6 +224,8 @@ def test_colcon_build_layout(built):
     assert marker.is_file(), 'ament index marker missing: ros2 run would not find the package'
     assert (built / 'share' / PKG / 'config' / 'vdp_duffing.yaml').is_file()
     assert (built / 'share' / PKG / 'package.xml').is_file()
+    for name in LAUNCH_FILES:
+        assert (built / 'share' / PKG / 'launch' / name).is_file(), name
     sites = glob.glob(str(built / 'lib' / 'python3.*' / 'site-packages'))
     assert len(sites) == 1, sites
     for pkg in ('mems_sim', 'mems_control'):
@@ -192,13 +251,66 @@ def test_built_plant_runs_from_install_and_stops_on_sigterm(built, tmp_path, ros
     proc = node_process('mems_plant', argv=[exe, *ros_args(remaps={'__node': 'plant_built'})],
                         env=env, cwd=str(tmp_path))
     try:
-        up = wait_for_node('plant_built', proc, ros_domain, 30.0)
+        # a fresh install compiles its numba kernels at the first start: ~15 s when idle
+        up = wait_for_node('plant_built', proc, ros_domain, 180.0)
         assert proc.running, proc.describe()
         assert up, 'the built mems_plant never appeared on the ROS graph'
         proc.stop(signal.SIGTERM, timeout=15)
     finally:
         proc.close()
     proc.assert_clean_exit()
+
+
+@slow
+def test_mems_runs_from_the_install(built, tmp_path):
+    # what `ros2 run mems_control mems report RUN` starts: lib/mems_control/mems
+    env, _ = installed_env(built)
+    exe = str(built / 'lib' / PKG / 'mems')
+    p = subprocess.run([exe, '--help'], cwd=str(tmp_path), env=env, capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0 and 'report' in p.stdout, (p.stdout, p.stderr)
+    p = subprocess.run([exe, 'report', str(tmp_path / 'nothing')], cwd=str(tmp_path), env=env,
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and 'no such file' in p.stderr, (p.stdout, p.stderr)
+
+
+@slow
+def test_the_installed_launch_file_runs_the_installed_nodes(built, tmp_path, ros_domain,
+                                                            monkeypatch):
+    try:
+        import launch
+        from launch.actions import (IncludeLaunchDescription, OpaqueFunction,
+                                    RegisterEventHandler, Shutdown, TimerAction)
+        from launch.event_handlers import OnProcessExit
+        from launch.launch_description_sources import PythonLaunchDescriptionSource
+    except ImportError as exc:
+        pytest.skip(f'the ROS 2 launch libraries cannot be imported ({exc})')
+    env, site = installed_env(built)
+    monkeypatch.setenv('PYTHONPATH', site)
+    monkeypatch.setenv('AMENT_PREFIX_PATH', str(built))
+    monkeypatch.setenv('ROS_LOG_DIR', str(tmp_path / 'log'))
+    codes, over, cmds = {}, [], []
+
+    def on_exit(event, _context):
+        codes[event.action.node_name] = event.returncode
+        cmds.append(event.cmd[0])
+    # runner:=auto finds lib/mems_control through the ament index: the colcon path
+    description = launch.LaunchDescription([
+        RegisterEventHandler(OnProcessExit(on_exit=on_exit)),
+        IncludeLaunchDescription(PythonLaunchDescriptionSource(
+            str(built / 'share' / PKG / 'launch' / 'device.launch.py')),
+            launch_arguments={'namespace': 'built', 'duration': '0.5'}.items()),
+        TimerAction(period=300.0, actions=[
+            OpaqueFunction(function=lambda _context: over.append(True) or []),
+            Shutdown(reason='wall limit')]),
+    ])
+    service = launch.LaunchService(argv=[])
+    service.include_launch_description(description)
+    assert service.run() == 0
+    assert not over, f'wall limit: {codes}'
+    assert codes == {f'/built/{n}': 0 for n in ('plant', 'estimator', 'controller')}
+    assert sorted(cmds) == sorted(str(built / 'lib' / PKG / e) for e in
+                                  ('mems_plant', 'mems_estimator', 'mems_controller'))
 
 
 def wait_for_node(name, proc, domain, timeout):
