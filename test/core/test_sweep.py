@@ -175,3 +175,19 @@ def test_sweep_error_is_a_value_error():
         build_sweep('vdp_duffing', grids=['plant.k=1'], perturbs=[PERTURB], samples=2)
     with pytest.raises(SweepError, match='twice'):
         build_sweep('vdp_duffing', grids=['plant.k=1'], perturbs=['plant.k=5%'], samples=2)
+
+
+def test_contact_is_an_error_row(monkeypatch):
+    from mems_control.tools.sweep import cases
+    from mems_control.tools.sweep.spec import Case
+
+    def contact_run(p, ros):
+        assert not ros and p['plant']['ros__parameters']['zeta'] == 0.1
+        return ({'contact': True, 'stop_reason': 'contact', 'finite': True, 'ticks': 42,
+                 'rms_tracking_error': {'x': 0.5}}, {'t': np.array([0.0, 0.041])})
+    monkeypatch.setattr(cases, '_run', contact_run)
+    monkeypatch.setattr(cases, 'warm_up', lambda params: None)
+    sweep = build_sweep('microactuator', grids=['plant.zeta=0.1'], duration=0.01)
+    row = cases.run_case(sweep.params, Case(0, {'plant.zeta': 0.1}))
+    assert row['error'] == 'contact at t = 0.041'
+    assert row['rms_tracking_error.x'] == 0.5 and row['ticks'] == 42

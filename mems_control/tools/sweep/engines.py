@@ -38,22 +38,59 @@ def run_serial(params, cases, on_row, ros=False):
         on_row(run_case(params, case, ros))
 
 
+class _Interrupt:
+    """SIGINT as a flag while the main thread polls: no KeyboardInterrupt inside a lock."""
+
+    def __init__(self):
+        self.set = False
+        self.previous = None
+
+    def __enter__(self):
+        import threading
+        if threading.current_thread() is threading.main_thread():
+            self.previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, signum, frame):
+        self.set = True
+
+    def __exit__(self, *exc):
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
+
+
+def _poll(futures, on_row, interrupt, wait_some):
+    """Hand each finished future's row to `on_row`; KeyboardInterrupt once Ctrl-C is seen.
+
+    `wait_some(pending)` returns (done, pending) after at most a fraction of a second.
+    """
+    pending = set(futures)
+    while pending:
+        done, pending = wait_some(pending)
+        for fut in done:
+            on_row(fut.result())
+        if interrupt.set:
+            raise KeyboardInterrupt
+
+
 def run_process(params, cases, on_row, workers=None):
     """Run the cases on a `ProcessPoolExecutor` of `workers` processes (default: every core)."""
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    pool = ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
-                               mp_context=_context(), initializer=_init_worker,
-                               initargs=(params,))
-    try:
-        futures = [pool.submit(run_case, params, case) for case in cases]
-        for fut in as_completed(futures):
-            on_row(fut.result())
-    except BaseException:
-        pool.shutdown(wait=False, cancel_futures=True)
-        for proc in list((getattr(pool, '_processes', None) or {}).values()):
-            proc.terminate()        # running cases end now (no public API before 3.14)
-        raise
-    pool.shutdown(wait=True)
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    with _Interrupt() as interrupt:
+        pool = ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
+                                   mp_context=_context(), initializer=_init_worker,
+                                   initargs=(params,))
+        try:
+            futures = [pool.submit(run_case, params, case) for case in cases]
+            _poll(futures, on_row, interrupt,
+                  lambda pending: wait(pending, timeout=0.2, return_when=FIRST_COMPLETED))
+        except BaseException:
+            procs = list((getattr(pool, '_processes', None) or {}).values())
+            pool.shutdown(wait=False, cancel_futures=True)
+            for proc in procs:
+                proc.terminate()        # running cases end now (no public API before 3.14)
+            raise
+        pool.shutdown(wait=True)
 
 
 def dask_client(scheduler=None, workers=None):
@@ -82,17 +119,25 @@ def close_client(client):
         cluster.close()
 
 
+def _dask_wait(pending):
+    from distributed import wait
+    try:
+        done, pending = wait(list(pending), timeout=0.2, return_when='FIRST_COMPLETED')
+    except TimeoutError:
+        return set(), pending
+    return set(done), set(pending)
+
+
 def run_dask(params, cases, on_row, client):
     """Run the cases as tasks on a `distributed.Client`."""
-    from distributed import as_completed
     client.run(warm_up, params)
-    futures = [client.submit(run_case, params, case, pure=False) for case in cases]
-    try:
-        for fut in as_completed(futures):
-            on_row(fut.result())
-    except BaseException:
-        client.cancel(futures)
-        raise
+    with _Interrupt() as interrupt:
+        futures = [client.submit(run_case, params, case, pure=False) for case in cases]
+        try:
+            _poll(futures, on_row, interrupt, _dask_wait)
+        except BaseException:
+            client.cancel(futures)
+            raise
 
 
 def execute(params, cases, on_row, engine='process', workers=None, scheduler=None,
