@@ -36,7 +36,8 @@
        rosbags: bag reading and the message typestore (recorder, mems report/replay)
        mcap: the recorder's MCAP writer
        filterpy: the `ekf` estimator method
-       numba (optional): compiled RK4 kernels; without it the plain numpy path runs -->
+       numba (optional): compiled RK4 kernels; without it the plain numpy path runs
+       dask[distributed] (optional): the Dask engine of mems sweep (requirements-dev.txt) -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>
