@@ -66,10 +66,7 @@ def _grid(n):
 
 
 def _second_half_rms(err, t):
-    if t.size == 0:
-        return math.nan
-    mask = t >= 0.5 * (t[0] + t[-1])
-    e = err[mask]
+    e = err[second_half(t)]
     e = e[np.isfinite(e)]
     return float(np.sqrt(np.mean(e * e))) if e.size else math.nan
 
