@@ -8,21 +8,24 @@ are aligned exactly as `RunCollector.arrays()` aligns them — one row per stamp
 
 State names are read from the `true_state` messages, the measured names from `measurement`:
 nothing here depends on the device.
+
+A truncated bag is read as far as it goes, with warnings (`RunData.warnings`, and 'warnings'
+in `bag_metrics`) saying what is missing: a bag directory without metadata.yaml is read from
+its one storage file; an MCAP file cut short (no footer: a copy or a disk that stopped
+mid-file) is read record by record up to the cut; fewer messages than metadata.yaml lists
+are reported per topic. What cannot be read at all is a BagError with the reason.
 """
 import dataclasses
 import os
-import struct
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
 import yaml
 
 from mems_control.config.files import node_parameters
 from mems_control.loop.metrics import run_metrics
-
-NS_PER_S = 1_000_000_000
-JOINT_STATE = 'sensor_msgs/msg/JointState'
+from mems_control.tools.bag_cdr import (  # noqa: F401  (JointStateData, decoders: re-exported)
+    JOINT_STATE, NS_PER_S, JointStateData, _stamp_ns, decode_joint_state, decode_joint_states)
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
 # Loop topic -> (field read, names): None names = the state names.
 STATE_TOPICS = ('true_state', 'state_estimate', 'setpoint')
@@ -72,6 +75,7 @@ class RunData:
     diagnostics: list           # [Diagnostic] of this namespace's nodes, in bag order
     counts: dict                # topic -> messages in the bag
     params: dict = None         # params.yaml of the run folder, if there is one
+    warnings: list = dataclasses.field(default_factory=list)   # what the bag is missing
 
     def arrays(self):
         return {'t': self.t, 'x': self.x, 'x_hat': self.x_hat, 'x_d': self.x_d, 'u': self.u}
@@ -118,9 +122,9 @@ def find_bag(path):
             return p
         raise BagError(f'{path} is not a bag: expected a rosbag2 directory (with metadata.yaml),'
                        ' a run folder holding one, or an .mcap/.db3 file')
-    if (p / 'metadata.yaml').is_file():
+    if _is_bag_dir(p):
         return p
-    inner = sorted(d for d in p.iterdir() if d.is_dir() and (d / 'metadata.yaml').is_file())
+    inner = sorted(d for d in p.iterdir() if d.is_dir() and _is_bag_dir(d))
     if len(inner) == 1:
         return inner[0]
     if len(inner) > 1:
@@ -128,6 +132,19 @@ def find_bag(path):
         raise BagError(f'{path} holds several bags ({names}): name one')
     raise BagError(f'{path} is not a bag: no metadata.yaml in it nor in a sub-folder '
                    '(a rosbag2 directory or a `mems run` folder was expected)')
+
+
+STORAGE_SUFFIXES = ('.mcap', '.db3')
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+
+
+def _storage_files(folder):
+    return sorted(f for f in folder.iterdir() if f.is_file() and f.suffix in STORAGE_SUFFIXES)
+
+
+def _is_bag_dir(folder):
+    """Return True for a rosbag2 directory: metadata.yaml, or (truncated) a storage file."""
+    return (folder / 'metadata.yaml').is_file() or bool(_storage_files(folder))
 
 
 def run_params(bag_path):
@@ -142,100 +159,144 @@ def run_params(bag_path):
     return None
 
 
-class JointStateData(NamedTuple):
-    """The fields of a sensor_msgs/msg/JointState the loop uses."""
-
-    stamp_ns: int
-    name: tuple
-    position: np.ndarray
-    velocity: np.ndarray
-    effort: np.ndarray
-
-
-_U32 = struct.Struct('<I')
-_STAMP = struct.Struct('<iII')
-_EMPTY = np.zeros(0)
-
-
-def _parse_joint_state_le(raw):
-    """Parse little-endian CDR bytes by hand into (JointStateData, layout).
-
-    XCDR1, alignment counted from byte 4. `layout`: the byte ranges that hold no value
-    (encapsulation, frame_id, names, sequence lengths) and the (offset, count) of the three
-    arrays. Raises on anything unexpected (the caller falls back to rosbags).
-    """
-    buf = bytes(raw)
-    if buf[:2] != b'\x00\x01':
-        raise ValueError('not little-endian CDR')
-    sec, nsec, flen = _STAMP.unpack_from(buf, 4)
-    p = 16 + flen
-    p += -(p - 4) % 4
-    (n,) = _U32.unpack_from(buf, p)
-    p += 4
-    names = []
-    for _ in range(n):
-        p += -(p - 4) % 4
-        (ln,) = _U32.unpack_from(buf, p)
-        names.append(buf[p + 4:p + 3 + ln].decode())
-        p += 4 + ln
-    fixed, arrays, spans = [(0, 4), (12, p)], [], []
-    for _ in range(3):
-        p += -(p - 4) % 4
-        (m,) = _U32.unpack_from(buf, p)
-        fixed.append((p, p + 4))
-        p += 4
-        if m:
-            p += -(p - 4) % 8
-            arrays.append(np.frombuffer(buf, '<f8', m, p))
-        else:
-            arrays.append(_EMPTY)
-        spans.append((p, m))
-        p += 8 * m
-    if p > len(buf):
-        raise ValueError('truncated JointState')
-    msg = JointStateData(int(sec) * NS_PER_S + int(nsec), tuple(names), *arrays)
-    return msg, {'fixed': fixed, 'arrays': spans, 'size': len(buf)}
-
-
-def decode_joint_state(raw, store):
-    """Decode serialized JointState bytes to JointStateData (by hand, else rosbags' typestore)."""
-    try:
-        return _parse_joint_state_le(raw)[0]
-    except (struct.error, ValueError, UnicodeDecodeError):
-        m = store.deserialize_cdr(raw, JOINT_STATE)
-        return JointStateData(_stamp_ns(m), tuple(m.name), np.asarray(m.position, float),
-                              np.asarray(m.velocity, float), np.asarray(m.effort, float))
-
-
-def decode_joint_states(raws, store):
-    """Decode one topic's messages to [JointStateData].
-
-    When they all share the layout of the first (same size, names, frame_id, array lengths: the
-    normal case) they are decoded at once with numpy, a few hundred times faster than message by
-    message; otherwise one by one.
-    """
-    if not raws:
-        return []
-    try:
-        first, layout = _parse_joint_state_le(raws[0])
-    except (struct.error, ValueError, UnicodeDecodeError):
-        layout = None
-    size = layout and layout['size']
-    if layout and all(len(r) == size for r in raws):
-        rows = np.frombuffer(b''.join(raws), np.uint8).reshape(len(raws), size)
-        if all((rows[:, a:b] == rows[0, a:b]).all() for a, b in layout['fixed']):
-            stamps = (rows[:, 4:8].copy().view('<i4').ravel().astype(np.int64) * NS_PER_S
-                      + rows[:, 8:12].copy().view('<u4').ravel())
-            arrays = [rows[:, off:off + 8 * m].copy().view('<f8') if m
-                      else np.zeros((len(raws), 0)) for off, m in layout['arrays']]
-            return [JointStateData(int(t), first.name, p, v, e)
-                    for t, p, v, e in zip(stamps.tolist(), *arrays)]
-    return [decode_joint_state(r, store) for r in raws]
-
-
 def _typestore():
     from rosbags.typesys import Stores, get_typestore
     return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _metadata_counts(folder):
+    """{topic: message_count} of a bag directory's metadata.yaml ({} if unreadable)."""
+    try:
+        with open(folder / 'metadata.yaml', encoding='utf-8') as fh:
+            info = yaml.safe_load(fh)['rosbag2_bagfile_information']
+        return {t['topic_metadata']['name']: int(t['message_count'])
+                for t in info['topics_with_message_count']}
+    except (OSError, TypeError, KeyError, ValueError, yaml.YAMLError):
+        return {}
+
+
+def salvage_mcap(path):
+    """Read an MCAP file record by record up to where it is cut.
+
+    Returns ({topic: type}, [(topic, log time ns, raw bytes)], complete): the messages of every
+    whole chunk before the cut; `complete` is False when the file ends before its footer.
+    BagError when it is not an MCAP file.
+    """
+    from mcap.records import Channel, Footer, Message, Schema
+    from mcap.stream_reader import StreamReader
+    with open(path, 'rb') as fh:
+        if fh.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            raise BagError(f'cannot read bag {path}: not an MCAP file (bad magic)')
+        fh.seek(0)
+        schemas, channels, types, msgs, complete = {}, {}, {}, [], False
+        try:
+            for rec in StreamReader(fh).records:
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec.name
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = rec.topic
+                    types[rec.topic] = schemas.get(rec.schema_id, '')
+                elif isinstance(rec, Message) and rec.channel_id in channels:
+                    msgs.append((channels[rec.channel_id], rec.log_time, rec.data))
+                elif isinstance(rec, Footer):
+                    complete = True
+        except Exception:  # the cut: EndOfFile, a partial record or chunk, a bad CRC …
+            complete = False
+    return types, msgs, complete
+
+
+class _Source:
+    """A bag opened for reading: topic types and counts, and what it is missing."""
+
+    def __init__(self, path):
+        self.bag = find_bag(path)
+        self.warnings = []
+        self.file = None          # the storage file read alone (no metadata.yaml)
+        self.salvaged = None      # the messages read up to a cut
+        folder = self.bag if self.bag.is_dir() else None
+        if folder is not None and not (folder / 'metadata.yaml').is_file():
+            files = _storage_files(folder)
+            if len(files) > 1:
+                raise BagError(f'cannot read bag {folder}: no metadata.yaml, and several '
+                               f'storage files ({", ".join(f.name for f in files)}): name one')
+            self.file = files[0]
+            self.warnings.append(f'{folder} has no metadata.yaml: read {self.file.name} alone')
+        from rosbags.rosbag2 import Reader
+        try:
+            with Reader(self.file or self.bag) as reader:
+                self.types = {c.topic: c.msgtype for c in reader.connections}
+                self.counts = {}
+                for c in reader.connections:
+                    self.counts[c.topic] = self.counts.get(c.topic, 0) + c.msgcount
+        except Exception as exc:  # rosbags ReaderError, OSError, corrupt YAML …
+            self._salvage(folder, exc)
+
+    def _salvage(self, folder, exc):
+        """Read an MCAP file cut short (rosbags refuses it: `exc`) up to the cut."""
+        target = self.file or self.bag
+        if target.is_dir():
+            files = [f for f in _storage_files(target) if f.suffix == '.mcap']
+            target = files[0] if len(files) == 1 else None
+        if target is None or target.suffix != '.mcap':
+            raise BagError(f'cannot read bag {self.bag}: {exc}') from None
+        types, msgs, complete = salvage_mcap(target)
+        if complete or not msgs:      # whole but unreadable, or nothing before the cut
+            why = 'no complete chunk before the cut' if not msgs else exc
+            raise BagError(f'cannot read bag {self.bag}: {why}') from None
+        self.types, self.salvaged = types, msgs
+        self.counts = {}
+        for topic, _, _ in msgs:
+            self.counts[topic] = self.counts.get(topic, 0) + 1
+        self.warnings.append(f'{target.name} is cut short at byte {target.stat().st_size} '
+                             f'(no MCAP footer): read the {len(msgs)} messages before the '
+                             'cut, the rest is lost')
+        listed = _metadata_counts(folder or target.parent)
+        lost = {t: n - self.counts.get(t, 0) for t, n in listed.items()
+                if n > self.counts.get(t, 0)}
+        if lost:
+            self.warnings.append('missing against metadata.yaml: ' + ', '.join(
+                f'{t} {n} of {listed[t]}' for t, n in sorted(lost.items())))
+
+    def raw_messages(self, topics):
+        """Yield (topic, type, timestamp ns, raw bytes) of `topics` in file order."""
+        if self.salvaged is not None:
+            for topic, stamp, raw in self.salvaged:
+                if topic in topics:
+                    yield topic, self.types[topic], stamp, raw
+            return
+        from rosbags.rosbag2 import Reader
+        with Reader(self.file or self.bag) as reader:
+            conns = [c for c in reader.connections if c.topic in topics]
+            if conns:
+                for conn, stamp, raw in reader.messages(connections=conns):
+                    yield conn.topic, conn.msgtype, stamp, raw
+
+    def read(self, topics=None):
+        """Decode the messages of `topics` (None: all): {topic: [(stamp, message)]}."""
+        topics = set(self.types) if topics is None else set(topics) & set(self.types)
+        store = _typestore()
+        out = {t: [] for t in topics}
+        joint = {t: ([], []) for t in topics if self.types[t] == JOINT_STATE}
+        try:
+            for topic, msgtype, stamp, raw in self.raw_messages(topics):
+                if topic in joint:
+                    joint[topic][0].append(stamp)
+                    joint[topic][1].append(bytes(raw))
+                else:
+                    out[topic].append((stamp, store.deserialize_cdr(raw, msgtype)))
+            for topic, (stamps, raws) in joint.items():
+                out[topic] = list(zip(stamps, decode_joint_states(raws, store)))
+        except BagError:
+            raise
+        except Exception as exc:  # rosbags ReaderError, SerdeError, OSError …
+            raise BagError(f'cannot read bag {self.bag}: {exc}') from None
+        short = {t: (len(out[t]), self.counts[t]) for t in topics
+                 if len(out[t]) < self.counts.get(t, 0)}
+        if short:
+            self.warnings.append('fewer messages than metadata.yaml lists: ' + ', '.join(
+                f'{t} {n} of {m}' for t, (n, m) in sorted(short.items())))
+            self.counts.update({t: n for t, (n, _) in short.items()})
+        return out
 
 
 def read_messages(path, topics=None):
@@ -244,42 +305,13 @@ def read_messages(path, topics=None):
     The messages as {topic: [(bag timestamp ns, decoded message)]}: JointState messages come as
     `JointStateData`, others as rosbags message objects. BagError for anything unreadable.
     """
-    from rosbags.rosbag2 import Reader
-    bag = find_bag(path)
-    store = _typestore()
-    try:
-        with Reader(bag) as reader:
-            counts = {}
-            for c in reader.connections:
-                counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
-            conns = [c for c in reader.connections if topics is None or c.topic in topics]
-            out = {c.topic: [] for c in conns}
-            joint = {c.topic: ([], []) for c in conns if c.msgtype == JOINT_STATE}
-            if conns:
-                for conn, stamp, raw in reader.messages(connections=conns):
-                    if conn.topic in joint:
-                        joint[conn.topic][0].append(stamp)
-                        joint[conn.topic][1].append(bytes(raw))
-                    else:
-                        out[conn.topic].append((stamp, store.deserialize_cdr(raw, conn.msgtype)))
-            for topic, (stamps, raws) in joint.items():
-                out[topic] = list(zip(stamps, decode_joint_states(raws, store)))
-    except BagError:
-        raise
-    except Exception as exc:  # rosbags ReaderError, SerdeError, OSError, corrupt YAML …
-        raise BagError(f'cannot read bag {bag}: {exc}') from None
-    return out, counts
+    source = _Source(path)
+    return source.read(topics), source.counts
 
 
 def topic_names(path):
     """{topic: type} of a bag (metadata only)."""
-    from rosbags.rosbag2 import Reader
-    bag = find_bag(path)
-    try:
-        with Reader(bag) as reader:
-            return {c.topic: c.msgtype for c in reader.connections}
-    except Exception as exc:
-        raise BagError(f'cannot read bag {bag}: {exc}') from None
+    return dict(_Source(path).types)
 
 
 def _namespace(topics, namespace):
@@ -293,10 +325,6 @@ def _namespace(topics, namespace):
         raise BagError(f'the bag holds the topics of several devices ({shown}): choose one '
                        'with --namespace')
     return found[0] if found else ''
-
-
-def _stamp_ns(msg):
-    return int(msg.header.stamp.sec) * NS_PER_S + int(msg.header.stamp.nanosec)
 
 
 def _values(msg, names, field):
@@ -314,8 +342,8 @@ def _values(msg, names, field):
 
 def read_run(path, namespace=None, with_params=True):
     """Read the run recorded in `path` (bag dir, bag file or run folder) as a `RunData`."""
-    bag = find_bag(path)
-    types = topic_names(bag)
+    source = _Source(path)
+    bag, types = source.bag, source.types
     ns = _namespace(types, namespace)
     want = {f'{ns}/{t}': t for t in (*REQUIRED_TOPICS, 'measurement')}
     missing = [f'{ns}/{t}' for t in REQUIRED_TOPICS if f'{ns}/{t}' not in types]
@@ -329,7 +357,8 @@ def read_run(path, namespace=None, with_params=True):
     topics = set(want)
     if '/diagnostics' in types:
         topics.add('/diagnostics')
-    msgs, counts = read_messages(bag, topics)
+    msgs = source.read(topics)
+    counts = source.counts
 
     first = msgs[f'{ns}/true_state']
     if not first:
@@ -382,7 +411,7 @@ def read_run(path, namespace=None, with_params=True):
         y=np.array([meas[s] for s in meas_ns]).reshape(-1, len(measured)),
         meas_ns=meas_ns, commands=commands, estimates=series['state_estimate'],
         truth=series['true_state'], diagnostics=diags, counts=counts,
-        params=run_params(bag) if with_params else None)
+        params=run_params(bag) if with_params else None, warnings=source.warnings)
 
 
 def _int(v, default=0):
@@ -405,4 +434,5 @@ def bag_metrics(run):
                        infeasible_ticks=_int(ctrl.get('infeasible_ticks')),
                        rejected_inputs=rejected, contact=plant.get('contact') == 'True',
                        extra={'source': os.path.abspath(run.bag), 'namespace': run.namespace,
-                              'stop_reason': stop, 'topic_counts': run.counts})
+                              'stop_reason': stop, 'topic_counts': run.counts,
+                              'warnings': list(run.warnings)})

@@ -6,6 +6,8 @@ the loop topics) or an .mcap/.db3 file. The metrics are `run_metrics` on the arr
 `bag_metrics.json`; the figures as PNGs (`mems_control.tools.report.write_report`). Output
 goes to --out, else to the run folder around the bag, else beside the bag.
 """
+import sys
+
 from mems_control.tools.report import write_report
 from mems_control.tools.summary import format_summary
 
@@ -16,8 +18,10 @@ def format_metrics(metrics):
 
 
 def cmd_report(args):
-    """`mems report`: 0 when the run's values are finite."""
+    """`mems report`: 0 when the run's values are finite (a truncated bag: with warnings)."""
     metrics, paths = write_report(args.path, args.out, args.namespace)
+    for warning in metrics.get('warnings', ()):     # a truncated bag: what is missing
+        print(f'warning: {warning}', file=sys.stderr)
     print(format_metrics(metrics))
     print(f'source: {metrics["source"]} (namespace {metrics["namespace"]})')
     for p in paths:
