@@ -47,8 +47,9 @@ def add_arguments(parser):
                         help='file for what the nodes print while the bench runs (default: '
                         'mems_bench-<time>.log in the temporary folder)')
     parser.add_argument('--domain', type=int,
-                        help='ROS_DOMAIN_ID of the realtime node processes (default: a '
-                        'private one, 150 + pid %% 50)')
+                        help='ROS domain id of the bench\'s nodes, in this process and the '
+                        'realtime node processes (default: a free private domain of this host, '
+                        'as `mems run` claims one)')
     return parser
 
 
@@ -82,14 +83,23 @@ def cmd_bench(args):
     announce_compilation()
     log_path = args.log or os.path.join(tempfile.gettempdir(),
                                         f'mems_bench-{time.strftime("%Y%m%d-%H%M%S")}.log')
-    with output_to(log_path) as terminal:
+    from mems_control.tools.domain import claimed_domain, private_environment
+    with contextlib.ExitStack() as stack:
+        domain = args.domain
+        if domain is None:
+            domain = stack.enter_context(claimed_domain())
+            os.environ.update(private_environment(domain))
+        else:
+            os.environ['ROS_DOMAIN_ID'] = str(domain)
+        terminal = stack.enter_context(output_to(log_path))
+
         def log(msg):
             print(msg, file=terminal, flush=True)
-        log(f'(what the nodes print goes to {log_path})')
+        log(f'(ROS domain {domain}; what the nodes print goes to {log_path})')
         res = run_bench(quick=args.quick, realtime=not args.no_realtime,
                         rates=tuple(args.rates), seconds=args.seconds, soak=args.soak,
                         reliable=args.reliable, qos_depth=args.qos_depth,
-                        baseline_executor=args.baseline_executor, domain=args.domain, log=log,
+                        baseline_executor=args.baseline_executor, domain=domain, log=log,
                         repeats=max(1, args.repeats),
                         sweep=not getattr(args, 'no_sweep', False))
     print(format_table(res))
