@@ -28,8 +28,18 @@ def loop_io_specs():
               read_only=True),
         Param('qos_depth', 10, 'History depth (keep last) of the loop topics.', 'int', lo=1,
               hi=100000, read_only=True),
-        Param('diagnostics_period', 1.0, 'Wall seconds between /diagnostics messages.',
-              lo=0.01, hi=3600.0, read_only=True),
+        Param('diagnostics_period', 1.0, 'Seconds between /diagnostics messages: of '
+              'simulated time (the sample stamps) in lockstep, wall seconds in realtime '
+              '(diagnostics_clock).', lo=0.01, hi=3600.0, read_only=True),
+        Param('diagnostics_clock', 'auto', 'Time base of the periodic /diagnostics and '
+              "rho_min evaluations: 'sim' (simulated time: a lockstep run has the same "
+              "points on any machine), 'wall', or 'auto' (the plant: sim in lockstep, wall "
+              "in realtime; the estimator and controller: sim; set wall for a realtime run).",
+              'str', choices=('auto', 'sim', 'wall'), read_only=True),
+        Param('autostart', True, 'Lifecycle: configure and activate the node as it starts '
+              "(false: configured, inactive until 'ros2 lifecycle set <node> activate'); the "
+              'plant then starts the loop once its subscribers are matched.', 'bool',
+              read_only=True),
     ]
 
 

@@ -47,8 +47,10 @@ def plant_params(model_name):
               lo=0.0, lo_open=True, hi=3600.0),
         Param('hold_warn_periods', 3, 'Report `holding` (WARN) after more than this many '
               'samples without a command.', 'int', lo=0, hi=1_000_000),
-        Param('autostart', True, 'Start once the loop topics are connected.', 'bool',
-              read_only=True),
+        Param('wait_for_recorder', '', 'Do not start before this node (a name in the '
+              "plant's namespace, e.g. recorder, or fully qualified) subscribes every loop "
+              "topic and the plant's publishers have matched it: a recording from sample 0 "
+              "('': do not wait).", 'str', read_only=True),
         Param('start_delay', 0.2, 'Wall seconds to wait after the topics connect.', lo=0.0,
               hi=60.0, read_only=True),
         *loop_io_specs(),
