@@ -22,7 +22,8 @@ ARRAYS = ('t', 'x', 'x_hat', 'x_d', 'u')
     ('vdp_duffing', 5.0, ['plant.dropout=0.2', 'controller.slew_rate=40.0']),
     ('microactuator', 2.0, ['plant.dropout=0.2'])])
 def test_offline_run_equals_the_lockstep_run_through_the_topics(tmp_path, scenario, duration,
-                                                                overrides):
+                                                                overrides, ros_domain):
+    """Through the topics on the session's private domain (`ros_domain`): nothing else there."""
     params = prepare_params(scenario, duration, overrides=overrides)
     ros, ros_data = run_closed_loop(params, str(tmp_path), quiet=True, timeout=300,
                                     record=False)
