@@ -56,7 +56,7 @@ COMMON_ARGUMENTS = (
     ('record', 'false', 'Record every loop topic to a rosbag2 bag: true | false.'),
     ('runner', 'auto', 'How nodes start: auto | ament (lib/mems_control) | python (-m).'),
     ('shutdown_grace', '2.0', 'Wall seconds the nodes get to drain after the plant ends.'),
-    ('plant_start_timeout', '60.0', 'Wall seconds to wait for the other nodes to announce '
+    ('plant_start_timeout', '300.0', 'Wall seconds to wait for the other nodes to announce '
      'themselves before the plant starts anyway.'),
 )
 # the line a node logs once it has built its topics (loop nodes: '<node> ready: ...')
@@ -182,10 +182,14 @@ def device_nodes(context, kind, path, namespace, seed=None, bag=''):
     ('' for its default), used when the launch argument record is true.
     """
     ns = '/' + namespace.strip('/') if namespace.strip('/') else ''
-    nodes = [node(kind, 'plant', ns, [path, plant_overrides(context, seed)]),
+    record = flag(context, 'record')
+    plant = plant_overrides(context, seed)
+    if record:       # lockstep: sample 0 waits until the recorder has matched every loop topic
+        plant['wait_for_recorder'] = 'recorder'
+    nodes = [node(kind, 'plant', ns, [path, plant]),
              node(kind, 'estimator', ns, [path]),
              node(kind, 'controller', ns, [path])]
-    if flag(context, 'record'):
+    if record:
         nodes.append(node(kind, 'recorder', ns, [path, {'output': os.path.abspath(bag)}
                                                  if bag else {}]))
     return nodes

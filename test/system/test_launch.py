@@ -28,14 +28,11 @@ REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 LAUNCH_DIR = os.path.join(REPO, 'launch')
 DURATION, DT = 2.0, 0.01
 TICKS = int(round(DURATION / DT))
-WALL = 300.0        # wall bound of one launch (a busy 2-core machine: ~10-30 s)
+WALL = 900.0        # wall bound of one launch (~10-30 s; a node took 160 s to start on a
+#                     2-core machine at load 16)
 LOOP_TOPICS = ('measurement', 'true_state', 'clock', 'voltage_command', 'state_estimate',
                'setpoint')
 NODES = ('plant', 'estimator', 'controller', 'recorder')
-# the plant waits for the recorder before sample 0 (lockstep): pending in the plant node
-RECORDER_WAIT = pytest.mark.xfail(
-    reason='the plant does not yet wait for the recorder before sample 0: a bag may miss the '
-    'first samples', strict=False)
 
 
 def run_launch(name, arguments):
@@ -143,8 +140,8 @@ def test_one_device_runs_to_its_end_with_exit_codes_0(solo):
     assert topics <= {f'/solo/{t}' for t in LOOP_TOPICS} | {'/diagnostics'}, topics
 
 
-@RECORDER_WAIT
 def test_the_recorded_bags_hold_every_sample(solo, fleet):
+    # record:=true sets the plant's wait_for_recorder: sample 0 waits for the recorder
     bags = [(solo[2], '/solo')] + [(fleet[2] / f'dev{i}', f'/dev{i}') for i in (1, 2)]
     for bag, ns in bags:
         _, counts = read_messages(bag, [])

@@ -38,7 +38,7 @@ EXEC_DEPENDS = {'rclpy', 'lifecycle_msgs', 'std_msgs', 'sensor_msgs', 'diagnosti
                 'launch', 'launch_ros', 'python3-numpy', 'python3-scipy', 'python3-yaml',
                 'python3-matplotlib', 'python3-ruamel.yaml'}
 # pip-only dependencies: package.xml names each in a comment
-PIP_ONLY = ('rosbags', 'mcap', 'filterpy', 'numba')
+PIP_ONLY = ('rosbags', 'mcap', 'filterpy', 'numba', 'dask')
 LAUNCH_FILES = ('device.launch.py', 'fleet.launch.py')
 EXECUTABLES = ('mems_plant', 'mems_estimator', 'mems_controller', 'mems')
 COPY = ('package.xml', 'setup.py', 'setup.cfg', 'resource', 'config', 'launch', 'mems_sim',
@@ -56,7 +56,9 @@ UNDECLARED = {'rosbags': 'no rosdep key: pip (README)', 'mcap': 'no rosdep key: 
               'filterpy': 'no rosdep key: pip (README)',
               'numba': 'optional: mems_sim.jit falls back to plain Python',
               'PIL': 'comes with python3-matplotlib',
-              'pytest_timeout': 'optional: a timeout mark when installed'}
+              'pytest_timeout': 'optional: a timeout mark when installed',
+              'dask': 'optional, no rosdep key: the Dask engine of mems sweep (pip)',
+              'distributed': 'optional, no rosdep key: the Dask engine of mems sweep (pip)'}
 # run by test/core/test_lint.py as `python -m TOOL`, not imported
 LINTERS = ('flake8', 'pydocstyle')
 LOCAL = {'mems_control', 'mems_sim'}      # and the modules under test/
