@@ -14,7 +14,8 @@ the simulator steps, with which command, and the holding state are `loop.plant_p
 Lifecycle: configure builds the simulator at t = 0; activate starts the loop once the loop
 topics are matched (with `wait_for_recorder`, the recorder too: `loop.start_gate`) and
 `start_delay` has passed (`start` starts it at once); deactivate
-pauses it (no sample, commands ignored; activate resumes from the same sample); cleanup
+pauses it (no step, no sample: a command that comes meanwhile is kept, and activate steps
+with it, so a paused run goes on as if it had not paused); cleanup
 drops the simulator (the next configure starts at t = 0 again).
 """
 import time
@@ -49,6 +50,7 @@ class PlantNode(LoopNode):
         self.sim = self.pacing = None
         self.finished_future = Future()   # its result: the finish reason
         self._start_timer = self._wait_timer = self._tick_timer = None
+        self._step_pending = False      # a command came while paused (inactive)
         self.finish_init()
 
     def configure_node(self):
@@ -82,9 +84,14 @@ class PlantNode(LoopNode):
 
     def release_objects(self):
         self.sim = None
+        self._step_pending = False
         self._start_timer = self._wait_timer = self._tick_timer = None
 
     def activate_node(self):
+        if self._step_pending:
+            self._step_pending = False
+            self._advance()
+            self.tick_done()
         if not self.pacing.started:
             self._start_timer = self.create_timer(0.02, self._try_autostart)
             self._made.append(self._start_timer)
@@ -213,8 +220,6 @@ class PlantNode(LoopNode):
         self.publish_diagnostics()
 
     def _on_command(self, msg):
-        if not self.active:
-            return
         p = self.pacing
         try:
             stamp, u = self._read_cmd(msg)
@@ -227,6 +232,9 @@ class PlantNode(LoopNode):
         if resumed:
             self._holding_changed()
         if p.finished or not p.started:
+            return
+        if step and not self.active:     # paused: the step waits for activate
+            self._step_pending = True
             return
         if step:
             self._advance()

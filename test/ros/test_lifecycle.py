@@ -1,6 +1,7 @@
 """The loop nodes as managed nodes, driven through the standard lifecycle services."""
 import time
 
+import numpy as np
 import pytest
 import rclpy
 from lifecycle_msgs.msg import Transition
@@ -11,8 +12,11 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from mems_control.config.factories import loop_objects
+from mems_control.loop.closed_loop import run_loop
 from mems_control.ros.controller_node import ControllerNode
 from mems_control.ros.ros_io import ns_to_stamp
+from mems_control.tools.session import LoopSession, prepare_params
 
 pytestmark = pytest.mark.ros
 PERIOD = 10_000_000       # 10 ms of simulated time
@@ -142,3 +146,44 @@ def test_a_refused_change_while_active_keeps_the_loop():
         ctrl.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)
+
+
+def test_a_paused_plant_goes_on_as_if_it_had_not_paused(tmp_path):
+    """Deactivate the plant mid-run (service), no step while inactive, activate: same run.
+
+    The run equals the offline loop of the same parameters to 1e-12, without a miss.
+    """
+    params = prepare_params('vdp_duffing', 1.0)
+    clients = []
+
+    def tester(ctx):
+        node = Node('lifecycle_tester', context=ctx)
+        clients.append(node.create_client(ChangeState, '/plant/change_state'))
+        return node
+    with LoopSession(params, str(tmp_path / 'params.yaml'), extra_nodes=[tester]) as s:
+        change = clients[0]
+
+        def call(transition_id):
+            s.spin_until(change.service_is_ready, 30.0)
+            future = change.call_async(ChangeState.Request(
+                transition=Transition(id=transition_id)))
+            s.spin_until(future.done, 30.0)
+            return future.result().success
+        s.start()
+        s.spin_until(lambda: s.plant.sim.k >= 30, 60.0)
+        assert call(Transition.TRANSITION_DEACTIVATE)
+        k0 = s.plant.sim.k
+        end = time.monotonic() + 0.5
+        s.spin_until(lambda: time.monotonic() > end, 30.0)
+        assert s.plant.sim.k == k0 and s.plant.lifecycle_state == 'inactive'
+        assert call(Transition.TRANSITION_ACTIVATE)
+        s.run_until_finished(120.0)
+        steps = int(round(1.0 / 0.01))    # the last tick's messages may be on their way
+        s.spin_until(lambda: all(len(v) >= steps for v in s.collector.data.values()), 30.0)
+        got = s.collector.arrays()
+        assert s.plant.misses == 0 and s.controller.watchdog.entries == 0
+    sim, est, ctrl, steps = loop_objects(params)
+    solo = run_loop(sim, est, ctrl, steps)
+    assert got['t'].size == steps
+    for key in ('x', 'x_hat', 'x_d', 'u'):
+        np.testing.assert_allclose(got[key], solo[key], rtol=0, atol=1e-12, err_msg=key)
