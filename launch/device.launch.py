@@ -186,9 +186,11 @@ def device_nodes(context, kind, path, namespace, seed=None, bag=''):
     plant = plant_overrides(context, seed)
     if record:       # lockstep: sample 0 waits until the recorder has matched every loop topic
         plant['wait_for_recorder'] = 'recorder'
-    nodes = [node(kind, 'plant', ns, [path, plant]),
-             node(kind, 'estimator', ns, [path]),
-             node(kind, 'controller', ns, [path])]
+    # realtime: every node's periodic work on wall time (its 'auto' follows simulated time)
+    timing = [{'diagnostics_clock': 'wall'}] if plant.get('mode') == 'realtime' else []
+    nodes = [node(kind, 'plant', ns, [path, plant, *timing]),
+             node(kind, 'estimator', ns, [path, *timing]),
+             node(kind, 'controller', ns, [path, *timing])]
     if record:
         nodes.append(node(kind, 'recorder', ns, [path, {'output': os.path.abspath(bag)}
                                                  if bag else {}]))

@@ -94,6 +94,9 @@ def prepare_params(scenario, duration=None, realtime=False, overrides=()):
         plant['duration'] = float(duration)
     if realtime:
         plant['mode'] = 'realtime'
+    if plant.get('mode') == 'realtime':   # periodic work on wall time in every node
+        for node in NODES:
+            params[node]['ros__parameters'].setdefault('diagnostics_clock', 'wall')
     if not plant.get('duration'):
         raise ValueError('a run needs a finite duration: set plant duration or --duration')
     plant['autostart'] = False

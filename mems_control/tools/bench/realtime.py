@@ -69,7 +69,7 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
     tmp = tempfile.mkdtemp(prefix='mems_bench_')
     stats_path = os.path.join(tmp, 'plant_stats.json')
     common = ['-p', f'reliable:={"true" if reliable else "false"}',
-              '-p', f'qos_depth:={qos_depth}']
+              '-p', f'qos_depth:={qos_depth}', '-p', 'diagnostics_clock:=wall']
     extra = {'plant': ['-p', 'mode:=realtime', '-p', f'rate:={float(rate)}', '-p',
                        f'duration:={duration}', '-p', f'stats_file:={stats_path}',
                        '-p', 'start_delay:=0.5'],
