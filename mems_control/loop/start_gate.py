@@ -1,10 +1,16 @@
 """When the plant may publish sample 0: every subscriber it must not miss is there (no ROS).
 
-Without a recorder the plant starts once its loop is connected (an estimator subscribes
-`measurement`, a controller publishes `voltage_command`). With `wait_for_recorder` it also
-waits until that node subscribes every recorded loop topic (`RECORDED_TOPICS`, as the graph
-shows them) and the plant's own publishers have matched every subscriber the graph shows, so
-that a recorder started after the plant still records from sample 0.
+Without a recorder the plant starts once its loop is connected (`plant_links_missing`): an
+estimator subscribes `measurement` and a controller publishes `voltage_command`; once the
+graph shows an estimator publishing `state_estimate`, a controller must subscribe it and the
+estimator `voltage_command` too (`unlinked_loop_topics`), else the first estimate could go
+out before the controller is there and sample 0 would wait `lockstep_timeout` and be held.
+
+With `wait_for_recorder` the recorder alone must not open the gate: `measurement` needs the
+estimator beside it and `clock` the estimator and the controller; the plant also waits until
+that node subscribes every recorded loop topic (`RECORDED_TOPICS`, as the graph shows them)
+and its own publishers have matched every subscriber the graph shows, so that a recorder
+started after the plant still records from sample 0.
 """
 RECORDED_TOPICS = ('measurement', 'true_state', 'clock', 'state_estimate', 'setpoint',
                    'voltage_command', '/diagnostics')
@@ -31,3 +37,37 @@ def unmatched_publishers(counts):
     `counts`: {topic: (matched subscriptions, subscriptions in the graph)}.
     """
     return [t for t, (matched, seen) in counts.items() if matched < seen]
+
+
+def unlinked_loop_topics(graph):
+    """Return the links between estimator and controller the graph does not show yet.
+
+    `graph`: {topic: (publishers, subscribers)} as the ROS graph counts them, the plant's own
+    `voltage_command` subscription included. Nothing is required before an estimator
+    publishes `state_estimate` (a plant driven by another node, as in tests).
+    """
+    if graph['state_estimate'][0] == 0:
+        return []
+    missing = []
+    if graph['state_estimate'][1] == 0:
+        missing.append('state_estimate')
+    if graph['voltage_command'][1] < 2:        # the plant and the estimator
+        missing.append('voltage_command')
+    return missing
+
+
+def plant_links_missing(measurement_matched, clock_matched, command_publishers, recorder):
+    """Return the plant's own links that are not matched yet (sorted topic names).
+
+    `measurement_matched`, `clock_matched`: subscriptions the plant's publishers have
+    matched; `command_publishers`: publishers its `voltage_command` subscription has matched;
+    `recorder`: a recorder is expected. Without one a single estimator on `measurement` opens
+    the gate (a test may drive the plant with one node); with one, the estimator and the
+    controller on `clock` and the estimator on `measurement` are needed beside it.
+    """
+    need = {'measurement': 2, 'clock': 3} if recorder else {'measurement': 1, 'clock': 0}
+    missing = [t for t, n in (('measurement', measurement_matched), ('clock', clock_matched))
+               if n < need[t]]
+    if command_publishers < 1:
+        missing.append('voltage_command')
+    return sorted(missing)

@@ -1,6 +1,6 @@
-"""What a loop node asks the ROS graph: is the recorder there yet (`loop.start_gate`)."""
+"""What a loop node asks the ROS graph: are the loop and the recorder there (`loop.start_gate`)."""
 from mems_control.loop.start_gate import (full_name, missing_recorder_topics,
-                                          unmatched_publishers)
+                                          unlinked_loop_topics, unmatched_publishers)
 
 
 def recorder_missing(node, name, own_publishers):
@@ -19,3 +19,10 @@ def recorder_missing(node, name, own_publishers):
     missing += unmatched_publishers({t: (pub.get_subscription_count(), node.count_subscribers(t))
                                      for t, pub in own_publishers.items()})
     return recorder, sorted(set(missing))
+
+
+def loop_unlinked(node):
+    """Return the estimator/controller links of `node`'s device the graph lacks (sorted)."""
+    graph = {t: (node.count_publishers(t), node.count_subscribers(t))
+             for t in ('state_estimate', 'voltage_command')}
+    return sorted(unlinked_loop_topics(graph))

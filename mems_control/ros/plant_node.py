@@ -27,9 +27,10 @@ from sensor_msgs.msg import JointState
 
 from mems_control.config.plant import plant_model, plant_params, simulator_from_values
 from mems_control.loop.plant_pacing import FINISH_ERRORS, PlantPacing
+from mems_control.loop.start_gate import plant_links_missing
 from mems_control.loop.rejection import InputRejected
 from mems_control.ros import fast_io
-from mems_control.ros.graph import recorder_missing
+from mems_control.ros.graph import loop_unlinked, recorder_missing
 from mems_control.ros.loop_node import CLOCK_TOPIC, ERROR, LoopNode, OK, WARN
 from mems_control.ros.runtime import main_for
 
@@ -137,8 +138,11 @@ class PlantNode(LoopNode):
 
     def _try_autostart(self):
         now = self.get_clock().now().nanoseconds
-        if not (self.pub_meas.get_subscription_count() > 0
-                and self.sub_cmd.get_publisher_count() > 0 and self._recorder_ready()):
+        recorder = bool(self.params.values.get('wait_for_recorder', ''))
+        if (plant_links_missing(self.pub_meas.get_subscription_count(),
+                                self.pub_clock.get_subscription_count(),
+                                self.sub_cmd.get_publisher_count(), recorder)
+                or loop_unlinked(self) or not self._recorder_ready()):
             self._start_at = None
             return
         if self._start_at is None:

@@ -1,5 +1,6 @@
-"""The plant's start gate for a recorder (no ROS)."""
+"""The plant's start gate: its loop and a recorder (no ROS)."""
 from mems_control.loop.start_gate import (RECORDED_TOPICS, full_name, missing_recorder_topics,
+                                          plant_links_missing, unlinked_loop_topics,
                                           unmatched_publishers)
 
 
@@ -24,3 +25,25 @@ def test_the_gate_opens_when_the_recorder_has_every_topic():
 def test_unmatched_publishers():
     assert unmatched_publishers({'measurement': (1, 2), 'clock': (2, 2)}) == ['measurement']
     assert unmatched_publishers({'measurement': (2, 2)}) == []
+
+
+def test_the_estimator_controller_link_is_required_once_an_estimator_publishes():
+    """Sample 0 waits for the controller on state_estimate and the estimator on commands."""
+    assert unlinked_loop_topics({'state_estimate': (0, 0), 'voltage_command': (1, 1)}) == []
+    assert unlinked_loop_topics({'state_estimate': (1, 0), 'voltage_command': (1, 1)}) == [
+        'state_estimate', 'voltage_command']
+    assert unlinked_loop_topics({'state_estimate': (1, 1), 'voltage_command': (1, 1)}) == [
+        'voltage_command']
+    assert unlinked_loop_topics({'state_estimate': (1, 0), 'voltage_command': (1, 2)}) == [
+        'state_estimate']
+    assert unlinked_loop_topics({'state_estimate': (1, 1), 'voltage_command': (1, 2)}) == []
+
+
+def test_a_recorder_alone_does_not_open_the_plant_gate():
+    """With a recorder expected, measurement and clock need the loop's nodes beside it."""
+    assert plant_links_missing(1, 0, 1, recorder=False) == []
+    assert plant_links_missing(0, 0, 1, recorder=False) == ['measurement']
+    assert plant_links_missing(1, 0, 0, recorder=False) == ['voltage_command']
+    assert plant_links_missing(1, 1, 1, recorder=True) == ['clock', 'measurement']
+    assert plant_links_missing(2, 2, 1, recorder=True) == ['clock']
+    assert plant_links_missing(2, 3, 1, recorder=True) == []

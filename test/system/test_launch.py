@@ -114,22 +114,6 @@ def true_states(bag, ns):
     return {m.stamp_ns: tuple(m.position) for _, m in msgs.get(f'{ns}/true_state', [])}
 
 
-def xfail_if_sample_0_was_lost(bag, ns):
-    """Mark the known start race: sample 0 unanswered, the other TICKS - 1 answered.
-
-    The plant starts once its own publishers and subscriptions have matched; the estimator →
-    controller link is not part of that start condition, so on a busy machine the first
-    measurement can reach an estimator whose state_estimate the controller does not receive
-    yet: the plant holds for `lockstep_timeout` and goes on. That is the plant's start gate,
-    not the launch file; any other miss fails the test.
-    """
-    msgs, _ = read_messages(bag, [f'{ns}/voltage_command'])
-    stamps = {m.stamp_ns for _, m in msgs.get(f'{ns}/voltage_command', [])}
-    if 0 not in stamps and len(stamps) == TICKS - 1:
-        pytest.xfail(f'{ns}: sample 0 lost at the start (the plant start gate does not cover '
-                     'estimator -> controller)')
-
-
 def check_device(status, ns):
     """Check that device `ns` ran its TICKS samples alone (no miss, rejection, clock reset)."""
     msg, plant = status[f'{ns}/plant']
@@ -149,7 +133,6 @@ def test_one_device_runs_to_its_end_with_exit_codes_0(solo):
     codes, over, bag = solo
     assert not over, f'the launch hit its wall limit of {WALL} s: {codes}'
     assert codes == {f'/solo/{n}': 0 for n in NODES}
-    xfail_if_sample_0_was_lost(bag, '/solo')
     check_device(last_status(bag), '/solo')
     topics = set(read_messages(bag, [])[1])
     # its own time base: the plant's clock is /solo/clock, nothing on /clock
@@ -161,7 +144,6 @@ def test_the_recorded_bags_hold_every_sample(solo, fleet):
     # record:=true sets the plant's wait_for_recorder: sample 0 waits for the recorder
     bags = [(solo[2], '/solo')] + [(fleet[2] / f'dev{i}', f'/dev{i}') for i in (1, 2)]
     for bag, ns in bags:
-        xfail_if_sample_0_was_lost(bag, ns)
         _, counts = read_messages(bag, [])
         assert {t: counts.get(f'{ns}/{t}', 0) for t in LOOP_TOPICS} == dict.fromkeys(
             LOOP_TOPICS, TICKS), (ns, counts)
@@ -173,8 +155,6 @@ def test_a_fleet_of_two_devices_runs_separately(fleet, solo):
     assert not over, f'the launch hit its wall limit of {WALL} s: {codes}'
     assert codes == {f'/dev{i}/{n}': 0 for i in (1, 2) for n in NODES}
     bags = [root / 'dev1', root / 'dev2']
-    for bag, ns in ((solo[2], '/solo'), (bags[0], '/dev1'), (bags[1], '/dev2')):
-        xfail_if_sample_0_was_lost(bag, ns)
     status = last_status(*bags)
     for ns in ('/dev1', '/dev2'):
         check_device(status, ns)
