@@ -120,3 +120,16 @@ def test_a_closed_pipe_ends_the_listing_quietly():
     _, err = proc.communicate(timeout=120)
     assert 'BrokenPipeError' not in err and 'Traceback' not in err, err
     assert proc.returncode == 0, err
+
+
+def test_a_doubtful_result_is_said_and_exits_1():
+    """Infeasible ticks or rejected inputs: exit status 1, never a quiet 0."""
+    from mems_control.tools.cli.run import doubts, exit_status
+    clean = {'finite': True, 'infeasible_ticks': 0, 'rejected_inputs': 0}
+    assert exit_status(clean) == 0 and doubts(clean) == []
+    assert exit_status(dict(clean, infeasible_ticks=3)) == 1
+    assert doubts(dict(clean, infeasible_ticks=3, rejected_inputs=2)) == [
+        '3 infeasible ticks', '2 rejected inputs']
+    assert exit_status(dict(clean, rejected_inputs=1)) == 1
+    assert exit_status(dict(clean, finite=False)) == 1
+    assert exit_status(dict(clean, stop_reason='interrupted', signal=2, rejected_inputs=1)) == 130

@@ -4,9 +4,10 @@ Each run is a `python -m mems_control.tools.cli.main run ...` subprocess. Withou
 two runs at the same time each get a private domain and compute what they compute alone (the
 offline loop of the same parameters, to 1e-12). Two runs told to share a domain: a run that
 sees the other's publishers on its loop topics, or receives a loop message before its own
-plant started, fails (exit 1, one line); at least one of them does (usually the first, as
-soon as the second's nodes appear), and one that does not was not disturbed (its metrics are
-those of the offline run of as many ticks). Ctrl-C of a run through the topics
+plant started, fails (exit 1, one line; usually the first, as soon as the second's nodes
+appear); one that took the other's messages before says its result may be wrong (rejected
+inputs, exit 1); one that does neither was not disturbed (its metrics are those of the
+offline run of as many ticks). Ctrl-C of a run through the topics
 closes the bag, writes metrics.json and exits 130. Waits are generous bounds on conditions
 (a progress line, an exit).
 """
@@ -20,6 +21,7 @@ import threading
 import pytest
 
 from mems_control.tools.bag_io import read_run
+from mems_control.tools.domain import claimed_domain
 from mems_control.tools.offline import run_offline
 from mems_control.tools.session import prepare_params
 
@@ -33,9 +35,9 @@ BOUND = 600.0            # s: a generous bound on every wait
 class Run:
     """A `mems run` subprocess whose stderr is read as it comes."""
 
-    def __init__(self, *args):
+    def __init__(self, *args, env=None):
         self.proc = subprocess.Popen([*CLI, *args], stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, text=True)
+                                     stderr=subprocess.PIPE, text=True, env=env)
         self.err = []
         self.progress = threading.Event()
         self.reader = threading.Thread(target=self._read, daemon=True)
@@ -111,15 +113,23 @@ def test_runs_without_domain_get_private_domains_and_their_solo_results(tmp_path
 
 
 def test_two_runs_on_one_domain_fail_loudly(tmp_path):
-    """At least one run sees the other and fails; a run that did not is undisturbed."""
-    domain = os.environ['ROS_DOMAIN_ID']          # the test session's private domain
+    """Two runs on one domain: each fails loudly, says its result may be wrong, or is exact."""
+    with claimed_domain() as domain:   # a fresh one: nothing of the suite's own nodes in it
+        _two_runs_on_one_domain(tmp_path, str(domain))
+
+
+def _two_runs_on_one_domain(tmp_path, domain):
+    # the runs' environment names the domain too: with localhost-only discovery, a process
+    # whose exported ROS_DOMAIN_ID differs from the one it runs on was seen to discover its
+    # peers one way only (Fast DDS, rclpy 7.1.6)
+    env = dict(os.environ, ROS_DOMAIN_ID=domain)
     first = Run('--duration', LONG, '--no-record', '--domain', domain, '--out',
-                str(tmp_path / 'first'))
+                str(tmp_path / 'first'), env=env)
     second = None
     try:
         first.wait_for_progress()
         second = Run('--duration', '3', '--no-record', '--domain', domain, '--out',
-                     str(tmp_path / 'second'))
+                     str(tmp_path / 'second'), env=env)
         codes = {'second': second.finish()[0]}
         try:                   # the first fails too if it saw the second, else Ctrl-C ends it
             first.proc.wait(timeout=60.0)
@@ -131,12 +141,20 @@ def test_two_runs_on_one_domain_fail_loudly(tmp_path):
             if run is not None:
                 run.kill()
     runs = {'first': first, 'second': second}
-    assert 1 in codes.values(), {name: run.stderr for name, run in runs.items()}
+    # Whether the two discover each other is DDS's affair (with localhost-only discovery
+    # neither did in 2 of 5 tries here, and then no message crossed): what must never happen
+    # is a silently wrong result. Each run failed loudly, or said it may be wrong, or is
+    # undisturbed.
     for name, run in runs.items():
         assert 'Traceback' not in run.stderr, run.stderr
         folder = tmp_path / name
-        if codes[name] == 1:
-            last = run.stderr.splitlines()[-1]
+        last = run.stderr.splitlines()[-1]
+        if codes[name] == 1 and last.startswith('mems: warning: '):
+            # the other run's messages reached it before one of them saw the other: rejected,
+            # and said (exit 1)
+            assert 'may be wrong' in last and 'rejected inputs' in last, last
+            assert json.loads((folder / 'metrics.json').read_text())['rejected_inputs'] > 0
+        elif codes[name] == 1:
             assert last.startswith('mems: error: ') and 'another publisher' in last, last
             assert f'ROS domain {domain}' in last, last
             assert not (folder / 'metrics.json').exists()

@@ -62,11 +62,15 @@ def test_two_devices_run_as_their_solo_runs(tmp_path):
                                and p.pub_clock.get_subscription_count() == 2   # est, ctrl
                                and p.pub_true.get_subscription_count() == 1
                                and c.pub_cmd.get_subscription_count() == 3
+                               and c.pub_sp.get_subscription_count() == 1       # coll
                                and e.pub_est.get_subscription_count() == 2
                                for p, e, c, _ in devices.values()))
         for nodes in devices.values():
             nodes[0].start()
-        spin_until(lambda: all(nodes[0].finished for nodes in devices.values()))
+        steps = {ns: loop_objects(device_params(DEVICES[ns]))[3] for ns in DEVICES}
+        # the last sample's messages reach the collector after the plant has finished
+        spin_until(lambda: all(nodes[0].finished and nodes[3].arrays()['t'].size >= steps[ns]
+                               for ns, nodes in devices.items()))
         for ns, (plant, est, ctrl, coll) in devices.items():
             sim, e, c, steps = loop_objects(device_params(DEVICES[ns]))
             solo = run_loop(sim, e, c, steps)

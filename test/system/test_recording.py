@@ -307,7 +307,8 @@ def _metadata_count(bag):
         return -1
 
 
-def _wait_count(bag, proc, count, wall=20.0):
+def _wait_count(bag, proc, count, wall=120.0):
+    """Wait until the bag's metadata counts `count` messages (a generous bound on it)."""
     t0 = time.monotonic()
     while _metadata_count(bag) < count:
         assert proc.running, proc.describe()

@@ -3,8 +3,9 @@
 Subcommands: `mems run SCENARIO`, `report`, `replay`, `compare`, `bench`, `sweep`,
 `scenarios`. `mems` alone prints this help (exit 0); `mems --version` the version.
 
-Exit status: 0 done; 1 a run whose values are not finite, or that failed (another publisher
-on its topics, its wall-time limit); 2 refused arguments or configuration (one line on stderr,
+Exit status: 0 done; 1 a run whose values are not finite, whose result may be wrong
+(infeasible ticks, rejected inputs: said on stderr), or that failed (another publisher on its
+topics, its wall-time limit); 2 refused arguments or configuration (one line on stderr,
 `mems: error: ...`); 128 + the signal's number after SIGINT (130, Ctrl-C) or SIGTERM.
 """
 import argparse
@@ -19,8 +20,9 @@ def build_parser():
     import mems_control
     parser = argparse.ArgumentParser(
         prog='mems', description='MEMS control over ROS 2',
-        epilog='`mems` alone prints this help. Exit status: 0 done, 1 a run not finite or '
-        'failed, 2 refused arguments, 130 interrupted (Ctrl-C).')
+        epilog='`mems` alone prints this help. Exit status: 0 done, 1 a run not finite, '
+        'doubtful (infeasible ticks, rejected inputs) or failed, 2 refused arguments, 130 '
+        'interrupted (Ctrl-C).')
     parser.add_argument('--version', action='version',
                         version=f'mems {mems_control.__version__}')
     sub = parser.add_subparsers(dest='command', required=True)

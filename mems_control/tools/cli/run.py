@@ -123,11 +123,23 @@ def checked_params(args):
     return params
 
 
+#: counts of a run whose result may be wrong: said on stderr, and the exit status is 1
+DOUBTFUL_COUNTS = ('infeasible_ticks', 'rejected_inputs')
+
+
+def doubts(metrics):
+    """Return the counts of `DOUBTFUL_COUNTS` that are not zero, as 'N name' strings."""
+    return [f'{metrics[k]} {k.replace("_", " ")}' for k in DOUBTFUL_COUNTS if metrics.get(k)]
+
+
 def exit_status(metrics):
-    """Return 128 + signal after an interrupted run, 1 if not finite, else 0."""
+    """Return 128 + signal after an interrupted run, 1 if not finite or doubtful, else 0.
+
+    Doubtful: infeasible ticks (no stabilizing solution of (6.111)) or rejected inputs.
+    """
     if metrics.get('stop_reason') == 'interrupted':
         return 128 + int(metrics.get('signal') or 2)
-    return 0 if metrics['finite'] else 1
+    return 0 if metrics['finite'] and not doubts(metrics) else 1
 
 
 def cmd_run(args):
@@ -143,6 +155,9 @@ def cmd_run(args):
     finally:
         progress.close()
     print(format_summary(metrics, out))
+    if doubts(metrics):
+        _stderr(f'mems: warning: the result may be wrong: {", ".join(doubts(metrics))} '
+                '(exit status 1)')
     return exit_status(metrics)
 
 
