@@ -34,7 +34,8 @@ def node_specs(node, model_name, given):
     return cn.controller_specs(model_name, method)
 
 
-def _all_specs():
+def all_specs():
+    """Yield every loop node's parameter specs, over all models and methods."""
     for model_name in MODELS:
         yield from plant_params(model_name)
         for method in en.methods(model_name):
@@ -46,7 +47,7 @@ def _all_specs():
 @functools.lru_cache(maxsize=None)
 def loop_parameter_names():
     """Return every parameter name of a loop node, over all models and methods."""
-    return frozenset(p.name for p in _all_specs())
+    return frozenset(p.name for p in all_specs())
 
 
 @functools.lru_cache(maxsize=None)
@@ -56,7 +57,7 @@ def loop_parameter_specs():
     A name has one kind wherever it is declared (test_config_types checks it), so the spec
     tells a value's type without knowing the node's model or method.
     """
-    return {p.name: p for p in _all_specs()}
+    return {p.name: p for p in all_specs()}
 
 
 def loop_values(params, namespace='/'):

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from mems_control.config import controller as cn, estimator as en
-from mems_control.config.factories import loop_parameter_specs, loop_values
+from mems_control.config.factories import all_specs, loop_parameter_specs, loop_values
 from mems_control.config.files import (ParamsLoader, load_params_file, load_scenario,
                                        scenario_names)
 from mems_control.config.plant import plant_params
@@ -21,18 +21,9 @@ from mems_sim.models import MODELS
 PY_TYPES = {'float': float, 'int': int, 'bool': bool, 'str': str}
 
 
-def every_spec():
-    for model_name in MODELS:
-        yield from plant_params(model_name)
-        for method in en.methods(model_name):
-            yield from en.estimator_params(model_name, method)
-        for method in cn.methods(model_name):
-            yield from cn.controller_specs(model_name, method)
-
-
 def test_each_name_has_one_kind_and_a_default_of_that_type():
     kinds = {}
-    for p in every_spec():
+    for p in all_specs():
         kinds.setdefault(p.name, set()).add(p.kind)
         if p.kind in PY_TYPES:
             assert type(p.default) is PY_TYPES[p.kind], (p.name, p.default)
