@@ -1,10 +1,11 @@
 """Shared test set-up: markers by folder, ROS isolation and node processes as fixtures.
 
-Tests under test/ros are marked `ros`, those under test/system `system`. Both folders run on a
-private ROS domain (`ros_domain`, autouse there through their own conftest.py); test/core
-needs no ROS. The node-process helpers live in test/proc_helpers.py, imported only here; the
-tests get them as the fixtures below.
+Tests under test/ros are marked `ros`, those under test/system `system`. Both folders run on
+a private ROS domain per module (`ros_domain`, autouse there through their own conftest.py);
+test/core needs no ROS. The node-process helpers live in test/proc_helpers.py, imported only
+here; the tests get them as the fixtures below.
 """
+import contextlib
 import functools
 import os
 import pathlib
@@ -31,14 +32,24 @@ def pytest_collection_modifyitems(config, items):
 
 
 @pytest.fixture(scope='session')
-def ros_domain():
-    """Claim a private ROS domain for the session, discovery on this host only: its id.
+def _claimed_domains():
+    """Hold every domain the session claims until it ends, so that none is used twice."""
+    with contextlib.ExitStack() as stack:
+        yield stack
 
-    Sets ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST in this process's
-    environment (read by every later `rclpy.init` and inherited by node subprocesses) and
-    restores them at the end of the session.
+
+@pytest.fixture(scope='module')
+def ros_domain(_claimed_domains):
+    """Claim a private ROS domain for the test module, discovery on this host only: its id.
+
+    Each module gets a domain of its own, never reused in the session: a node or process an
+    earlier module left behind (a leftover recorder would open a lockstep plant's start gate)
+    cannot reach a later one. Sets ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+    in this process's environment (read by every later `rclpy.init` and inherited by node
+    subprocesses) and restores them at the end of the module.
     """
-    with claimed_domain() as domain, pytest.MonkeyPatch.context() as mp:
+    domain = _claimed_domains.enter_context(claimed_domain())
+    with pytest.MonkeyPatch.context() as mp:
         mp.setenv('ROS_DOMAIN_ID', str(domain))
         mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
         mp.setenv('OPENBLAS_NUM_THREADS', os.environ.get('OPENBLAS_NUM_THREADS', '1'))

@@ -61,7 +61,10 @@ def recorder_params():
 
 
 def parse_topics(entries):
-    """[(topic, type or None)] from 'topic' / 'topic:pkg/msg/Type' entries; ValueError if bad."""
+    """[(topic, type or None)] from 'topic' / 'topic:pkg/msg/Type' entries; ValueError if bad.
+
+    A loop topic's type is known by its last name, in any namespace ('/clock', '/dev1/clock').
+    """
     out, seen = [], set()
     for entry in entries:
         name, sep, msgtype = entry.partition(':')
@@ -73,7 +76,8 @@ def parse_topics(entries):
         if name in seen:
             raise ValueError(f'topics: {name!r} listed twice')
         seen.add(name)
-        out.append((name, msgtype.strip() if sep else LOOP_TOPIC_TYPES.get(name)))
+        known = LOOP_TOPIC_TYPES.get(name) or LOOP_TOPIC_TYPES.get(name.rsplit('/', 1)[-1])
+        out.append((name, msgtype.strip() if sep else known))
     return out
 
 
