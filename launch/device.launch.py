@@ -163,7 +163,9 @@ def node(kind, name, namespace, parameters):
 
 def plant_overrides(context, seed):
     """Return the plant's parameters from the launch arguments mode, duration and `seed`."""
-    out = {}
+    # a second after the plant's own links match: the estimator -> controller link, which the
+    # plant sees only in the graph, has matched too (sample 0 is not held)
+    out = {'start_delay': 1.0}
     mode = choice(context, 'mode', ('',) + MODES)
     if mode:
         out['mode'] = mode
