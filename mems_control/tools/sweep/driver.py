@@ -4,6 +4,7 @@ import os
 import sys
 import time
 
+from mems_control.tools.report import save_figures
 from mems_control.tools.sweep import figures as fg
 from mems_control.tools.sweep.cases import metric_columns, run_case
 from mems_control.tools.sweep.engines import execute
@@ -125,4 +126,4 @@ def draw_figures(sweep, rows, summary, key, out_dir):
             figs.update(fg.worst_case_figures(row, row['_data'], names,
                                               resolved['plant']['measured'], out_dir,
                                               resolved))
-    fg.save(figs, out_dir)
+    save_figures(figs, out_dir)

@@ -9,7 +9,7 @@ import types
 
 import numpy as np
 
-from mems_control.tools.report import control_figure, new_figure, states_figure, write_png
+from mems_control.tools.report import control_figure, new_figure, states_figure
 
 
 def _values(rows, col):
@@ -100,13 +100,3 @@ def worst_case_figures(row, data, names, measured, label, resolved):
     out['worst_case_command'] = control_figure(run)
     out['worst_case_command'].suptitle(title, fontsize=10)
     return out
-
-
-def save(figs, out_dir):
-    """Write each figure as out_dir/NAME.png; return the paths."""
-    paths = []
-    for name, fig in figs.items():
-        path = os.path.join(out_dir, f'{name}.png')
-        write_png(fig, path)
-        paths.append(path)
-    return paths
