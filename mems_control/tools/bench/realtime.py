@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
 import numpy as np
@@ -19,6 +20,30 @@ REALTIME_RATES = (250.0, 500.0, 1000.0)
 NODE_MODULES = {'plant': 'mems_control.ros.plant_node',
                 'estimator': 'mems_control.ros.estimator_node',
                 'controller': 'mems_control.ros.controller_node'}
+
+
+READY_LINE = ' ready: '     # what a loop node logs once its topics exist (LoopNode.announce_ready)
+
+
+class _Stderr:
+    """A node process's stderr, drained by a thread; `ready` is set at its ready line."""
+
+    def __init__(self, proc):
+        self.lines = []
+        self.ready = threading.Event()
+        self._thread = threading.Thread(target=self._drain, args=(proc.stderr,), daemon=True)
+        self._thread.start()
+
+    def _drain(self, stream):
+        for line in stream:
+            self.lines.append(line)
+            if READY_LINE in line:
+                self.ready.set()
+
+    def text(self, timeout=15.0):
+        """Return everything the process wrote (waits up to `timeout` s for its end)."""
+        self._thread.join(timeout)
+        return ''.join(self.lines)
 
 
 def _proc_sample(pid):
@@ -77,15 +102,28 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
     for name, assignments in (node_params or {}).items():   # {'controller': ['rho:=8.0']}
         for item in assignments:
             extra[name] += ['-p', item]
-    procs, samples = {}, {}
+    procs, samples, stderr = {}, {}, {}
     listener = DiagnosticsListener(domain) if diagnostics else None
     wait = listener.spin_for if listener else time.sleep
+    plant_rc = None
     try:
         for name in ('controller', 'estimator', 'plant'):
+            if name == 'plant':
+                # the plant's wall-clock run starts once the others have built their topics,
+                # as the launch files do: a plant that matched endpoints of an earlier run
+                # (DDS forgets them only at their lease's end) would run before the loop
+                # exists and measure nothing
+                limit = time.monotonic() + 120.0
+                while not all(stderr[n].ready.is_set() for n in stderr):
+                    if time.monotonic() > limit or any(p.poll() is not None
+                                                       for p in procs.values()):
+                        raise RuntimeError('the estimator or controller did not start')
+                    time.sleep(0.05)
             procs[name] = subprocess.Popen(
                 [sys.executable, '-m', NODE_MODULES[name], '--executor', executor,
                  '--ros-args', '--params-file', params_file, *common, *extra[name]],
                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            stderr[name] = _Stderr(procs[name])
         limit = time.monotonic() + 60.0 + 3.0 * seconds
         while procs['plant'].poll() is None and time.monotonic() < limit:
             now = time.monotonic()
@@ -107,13 +145,13 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
         for p in procs.values():
             if p.poll() is None:
                 p.send_signal(signal.SIGINT)
-        errors = {}
         for name, p in procs.items():
             try:
-                errors[name] = p.communicate(timeout=15)[1]
+                p.wait(timeout=15)
             except subprocess.TimeoutExpired:
                 p.kill()
-                errors[name] = p.communicate()[1]
+                p.wait()
+        errors = {name: err.text() for name, err in stderr.items()}
     if plant_rc != 0 or not os.path.exists(stats_path):
         raise RuntimeError(f'realtime run at {rate} Hz failed (plant exit {plant_rc}): '
                            f'{(errors.get("plant") or "")[-500:]}')
@@ -121,6 +159,10 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
         stats = json.load(fh)
     os.unlink(stats_path)
     os.rmdir(tmp)
+    if not stats['latency']['count']:
+        tails = '; '.join(f'{n}: {(errors.get(n) or "")[-300:]!r}' for n in procs)
+        raise RuntimeError(f'realtime run at {rate} Hz: no command reached the plant in '
+                           f'{stats["ticks"]} ticks ({tails})')
     nodes = {}
     for name, rows in samples.items():
         # CPU over the loop's run: from the first sample after the plant started (skip the
