@@ -76,8 +76,11 @@ def _node_env(domain):
 
 def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1,
                    domain=None, sample_period=0.5, scenario='vdp_duffing', keep_series=False,
-                   node_params=None, diagnostics=False):
+                   node_params=None, diagnostics=False, node_prefix=None, node_env=None):
     """Plant (realtime at `rate` Hz), estimator and controller as three processes.
+
+    `node_prefix` {node: argv} goes before a node's command (e.g. ``ip netns exec NAME``),
+    `node_env` {node: {variable: value}} over its environment.
 
     The plant's `stats_file` gives the achieved rate, the ticks answered before the next
     tick and the sense→actuate latency; /proc gives CPU (fraction of one core over the run)
@@ -120,9 +123,10 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
                         raise RuntimeError('the estimator or controller did not start')
                     time.sleep(0.05)
             procs[name] = subprocess.Popen(
-                [sys.executable, '-m', NODE_MODULES[name], '--executor', executor,
+                [*(node_prefix or {}).get(name, ()), sys.executable, '-m', NODE_MODULES[name],
+                 '--executor', executor,
                  '--ros-args', '--params-file', params_file, *common, *extra[name]],
-                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                env={**env, **(node_env or {}).get(name, {})}, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
             stderr[name] = _Stderr(procs[name])
         limit = time.monotonic() + 60.0 + 3.0 * seconds
         while procs['plant'].poll() is None and time.monotonic() < limit:
