@@ -126,7 +126,8 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
                 [*(node_prefix or {}).get(name, ()), sys.executable, '-m', NODE_MODULES[name],
                  '--executor', executor,
                  '--ros-args', '--params-file', params_file, *common, *extra[name]],
-                env={**env, **(node_env or {}).get(name, {})}, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                env={**env, **(node_env or {}).get(name, {})},
+                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
             stderr[name] = _Stderr(procs[name])
         limit = time.monotonic() + 60.0 + 3.0 * seconds
         while procs['plant'].poll() is None and time.monotonic() < limit:
