@@ -33,6 +33,7 @@ setup(
             'mems_estimator = mems_control.ros.estimator_node:main',
             'mems_controller = mems_control.ros.controller_node:main',
             'mems_recorder = mems_control.ros.recorder_node:main',
+            'mems_fleet = mems_control.ros.fleet:main',
             'mems = mems_control.tools.cli.main:main',
         ],
     },
