@@ -136,7 +136,7 @@ def any_namespace_files(ros_args, tmpdir):
         if arg == '--params-file':
             data = load_params_file(ros_args[i + 1])
             data = {(key if str(key).startswith('/') else f'/**/{key}'): section
-                     for key, section in data.items()}
+                    for key, section in data.items()}
             path = os.path.join(tmpdir, f'params_{i}.yaml')
             with open(path, 'w', encoding='utf-8') as fh:
                 yaml.safe_dump(data, fh, sort_keys=False)

@@ -97,8 +97,8 @@ def solo_run(overrides, tmp):
 def test_each_device_equals_its_solo_run_bit_for_bit(fleet_run, ns, tmp_path):
     """Every sample of x, x̂, x_d, u equals the single-device run of the same parameters.
 
-    Exact equality (atol 0): a device that heard another device's measurement, clock or command would differ
-    from its solo run.
+    Exact equality (atol 0): a device that heard another device's measurement, clock or
+    command would differ from its solo run.
     """
     _, data, _ = fleet_run
     solo = solo_run(SOLO[ns], tmp_path)
@@ -131,7 +131,8 @@ def test_devices_are_separate(fleet_run):
     node = devices['/dev1']['collector']
     for info in (node.get_publishers_info_by_topic('/clock')
                  + node.get_subscriptions_info_by_topic('/clock')):
-        assert not info.node_namespace.startswith('/dev'), (info.node_name, str(info.endpoint_type))
+        assert not info.node_namespace.startswith('/dev'), (info.node_name,
+                                                            str(info.endpoint_type))
     names = sorted(data)
     for i, a in enumerate(names):
         for b in names[i + 1:]:
