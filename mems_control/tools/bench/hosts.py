@@ -1,0 +1,194 @@
+"""The loop across two hosts: the plant on one, the estimator and the controller on the other.
+
+The hosts are two network namespaces joined by a veth pair (`tools.netns.HostPair`); the
+nodes reach each other over UDP on that link only, discovered as on two machines
+(`netns.dds_environment`: ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET``, Fast DDS on UDPv4 only;
+see docs/cross_host.md). Two figures: the realtime loop across the hosts (`bench_realtime`
+with the nodes placed on them: in-time fraction, latency), and whether the lockstep loop
+across the hosts computes what the same loop computes on one host, bit for bit (each run
+recorded by a recorder node, the bags' trajectories compared).
+"""
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from mems_control.tools import netns
+from mems_control.tools.bench.realtime import NODE_MODULES, _node_env, bench_realtime
+
+HOST_OF = {'plant': 'a', 'estimator': 'b', 'controller': 'b', 'recorder': 'b'}
+MODULES = {**NODE_MODULES, 'recorder': 'mems_control.ros.recorder_node'}
+STALL = 'no command for sample'       # the plant's lockstep timeout line
+TRAJECTORY = ('t', 'x', 'x_hat', 'x_d', 'u', 'meas_ns', 'y')
+
+
+def placement(pair, discovery='subnet'):
+    """({node: command prefix}, {node: environment}) of the nodes on the pair's hosts."""
+    prefix = {node: pair.prefix(host) for node, host in HOST_OF.items()}
+    env = {node: netns.dds_environment(discovery, pair.address['b' if host == 'a' else 'a'])
+           for node, host in HOST_OF.items()}
+    return prefix, env
+
+
+def realtime_across(rate, seconds, discovery='subnet', domain=None, **kwargs):
+    """`bench_realtime` with the plant on host a, estimator and controller on host b.
+
+    Adds `hosts`: the discovery, the subnet and the bytes that crossed the link.
+    """
+    with netns.HostPair() as pair:
+        prefix, env = placement(pair, discovery)
+        before = pair.counters('a')
+        res = bench_realtime(rate, seconds, domain=domain, node_prefix=prefix, node_env=env,
+                             **kwargs)
+        after = pair.counters('a')
+    res['hosts'] = {'discovery': discovery, 'subnet': str(pair.subnet),
+                    'link_rx_bytes': after[0] - before[0],
+                    'link_tx_bytes': after[1] - before[1]}
+    return res
+
+
+def lockstep_argv(node, params_file, out, duration, seed):
+    """A node's command line in the recorded lockstep run (parameters over `params_file`)."""
+    argv = [sys.executable, '-m', MODULES[node], '--ros-args']
+    if node == 'recorder':
+        return argv + ['-p', f'output:={out}']
+    argv += ['--params-file', params_file]
+    if node == 'plant':
+        argv += ['-p', 'mode:=lockstep', '-p', f'duration:={duration}', '-p', f'seed:={seed}',
+                 '-p', 'lockstep_timeout:=10.0', '-p', 'wait_for_recorder:=recorder',
+                 '-p', 'start_delay:=1.0']
+    return argv
+
+
+def lockstep_run(bag, duration, seed, domain, scenario='vdp_duffing', node_prefix=None,
+                 node_env=None, timeout=300.0):
+    """Run the lockstep loop and a recorder as four processes to the plant's end.
+
+    The bag goes to `bag`; returns {'wall_s': plant's run time, 'exit': {node: code}}. A
+    process that fails, or a plant not done within `timeout` s, is a RuntimeError with the
+    end of its stderr.
+    """
+    from mems_control.config.files import resolve_scenario
+    params_file = resolve_scenario(scenario)
+    env = _node_env(domain)
+    procs, logs = {}, {}
+    t0 = time.monotonic()
+    try:
+        for node in ('controller', 'estimator', 'recorder', 'plant'):
+            logs[node] = tempfile.TemporaryFile('w+', encoding='utf-8')
+            procs[node] = subprocess.Popen(
+                [*(node_prefix or {}).get(node, ()),
+                 *lockstep_argv(node, params_file, bag, duration, seed)],
+                env={**env, **(node_env or {}).get(node, {})}, stdout=subprocess.DEVNULL,
+                stderr=logs[node], text=True)
+        stalled = False
+        while procs['plant'].poll() is None and time.monotonic() - t0 < timeout:
+            logs['plant'].seek(0)
+            if STALL in logs['plant'].read():     # a lockstep miss: not the loop's result
+                stalled = True
+                break
+            time.sleep(0.2)
+        wall = time.monotonic() - t0
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in procs.values():
+            try:
+                p.wait(timeout=20.0)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+    codes = {node: p.returncode for node, p in procs.items()}
+    tails = {}
+    for node, fh in logs.items():
+        fh.seek(0)
+        tails[node] = fh.read()[-800:]
+        fh.close()
+    if stalled or any(codes.values()) or not os.path.isdir(bag):
+        why = 'a command missed its sample, ' if stalled else ''
+        raise RuntimeError(f'lockstep run failed ({why}exit codes {codes}): '
+                           + '; '.join(f'{n}: {t!r}' for n, t in tails.items()))
+    return {'wall_s': wall, 'exit': codes}
+
+
+def trajectory(bag):
+    """The recorded run's arrays (`TRAJECTORY`: stamps, states, estimates, commands, y)."""
+    from mems_control.tools.bag_io import read_run
+    run = read_run(bag, with_params=False)
+    return {k: np.asarray(getattr(run, k)) for k in TRAJECTORY}
+
+
+def identical(a, b):
+    """Return the names of the arrays in which trajectories `a` and `b` differ in any bit."""
+    return [k for k in TRAJECTORY if a[k].shape != b[k].shape or a[k].dtype != b[k].dtype
+            or a[k].tobytes() != b[k].tobytes()]
+
+
+def lockstep_across(duration, seed, domain, discovery='subnet', folder=None):
+    """The recorded lockstep loop on one host, then across the hosts: both trajectories.
+
+    Returns {'one_host': {...}, 'across': {...}, 'differ': [...], 'equal': bool, 'ticks'}.
+    """
+    folder = folder or tempfile.mkdtemp(prefix='mems_hosts_')
+    out = {}
+    one = lockstep_run(os.path.join(folder, 'one_host'), duration, seed, domain)
+    with netns.HostPair() as pair:
+        prefix, env = placement(pair, discovery)
+        across = lockstep_run(os.path.join(folder, 'across'), duration, seed, domain,
+                              node_prefix=prefix, node_env=env)
+        out['link_rx_bytes'] = pair.counters('a')[0]
+    a = trajectory(os.path.join(folder, 'one_host'))
+    b = trajectory(os.path.join(folder, 'across'))
+    differ = identical(a, b)
+    ticks = int(len(a['t']))
+    out.update({'one_host': {'wall_s': one['wall_s'], 'ticks': ticks,
+                             'steps_per_s': ticks / one['wall_s']},
+                'across': {'wall_s': across['wall_s'], 'ticks': int(len(b['t'])),
+                           'steps_per_s': len(b['t']) / across['wall_s']},
+                'differ': differ, 'equal': not differ and ticks > 0, 'ticks': ticks,
+                'folder': folder, 'discovery': discovery})
+    return out
+
+
+def bench_hosts(rate=500.0, seconds=6.0, lockstep_duration=2.0, seed=7, domain=None,
+                discovery='subnet', log=None, executor='events', reliable=False, qos_depth=1):
+    """The realtime loop at `rate` Hz and the lockstep comparison across two hosts.
+
+    Returns {'skipped': reason} where namespaces cannot be made (not root, no `ip netns`).
+    """
+    log = log or (lambda msg: None)
+    ok, reason = netns.available()
+    if not ok:
+        return {'skipped': reason}
+    domain = 150 + os.getpid() % 50 if domain is None else int(domain)
+    log(f'across two hosts (network namespaces): realtime {rate:g} Hz ...')
+    res = {'realtime': realtime_across(rate, seconds, discovery, domain, executor=executor,
+                                       reliable=reliable, qos_depth=qos_depth)}
+    log('across two hosts: lockstep, against the same loop on one host ...')
+    res['lockstep'] = lockstep_across(lockstep_duration, seed, domain, discovery)
+    return res
+
+
+def format_hosts(res):
+    """The across-hosts lines of the bench's table."""
+    if 'skipped' in res:
+        return f'across two hosts: skipped ({res["skipped"]})'
+    r, ls = res['realtime'], res['lockstep']
+    lat = r['latency']
+    lines = [f'across two hosts (network namespaces, veth, UDPv4, discovery '
+             f'{r["hosts"]["discovery"]}; plant | estimator + controller)',
+             f'  realtime {r["rate_hz"]:g} Hz {r["executor"]}: achieved '
+             f'{r["achieved_rate_hz"]:.0f} Hz, in time {100 * r["in_time_fraction"]:.1f}%, '
+             f'latency p50 {lat["p50_us"]:.0f} us, p99 {lat["p99_us"]:.0f} us, max '
+             f'{lat["max_us"]:.0f} us; {r["hosts"]["link_tx_bytes"] / 1e6:.1f} MB over the '
+             'link',
+             f'  lockstep {ls["ticks"]} ticks: one host {ls["one_host"]["steps_per_s"]:.0f} '
+             f'steps/s (processes, with start-up), across {ls["across"]["steps_per_s"]:.0f}; '
+             'recorded trajectories '
+             + ('bit-identical' if ls['equal'] else f'DIFFER in {", ".join(ls["differ"])}')]
+    return '\n'.join(lines)
