@@ -12,6 +12,7 @@ import dataclasses
 
 from mems_control.config import actuator_methods
 from mems_control.config.models import loop_io_specs, model_from_values, model_param_specs
+from mems_control.config.estimator import extra_names
 from mems_control.config.schema import ConfigError, Param
 from mems_control.numerics.controllers.command_guard import SAFE_MODES
 from mems_control.numerics.controllers.hinf import METHODS, HInfController
@@ -44,7 +45,11 @@ def guard_params():
     """Watchdog, safe command and slew-rate limit (both methods)."""
     return [
         Param('watchdog_periods', 4, 'Safe state once the latest /clock is more than this many '
-              'periods after the last estimate (0: off).', 'int', lo=0, hi=1_000_000),
+              'periods after the last estimate while the estimator is lost (its liveliness '
+              'lapsed) or unknown (0: off).', 'int', lo=0, hi=1_000_000),
+        Param('watchdog_late_periods', 50, 'The same bound while the estimator is alive (its '
+              'liveliness asserted): a late estimate is waited for, the plant holding the last '
+              'command (at least watchdog_periods).', 'int', lo=0, hi=1_000_000),
         Param('safe_mode', 'zero', "Safe command: 'zero', or 'hold' the last command decaying "
               'as exp(-(t - t_last)/safe_decay).', 'str', choices=SAFE_MODES),
         Param('safe_decay', 1.0, "Decay time constant of 'hold' (simulated time units).",
@@ -66,6 +71,10 @@ def controller_params(model_name):
               'point (checked at start-up at x̂ = 0 and at every change at the last estimate).',
               lo=0.0, lo_open=True),
         Param('feedforward', True, 'Add the flatness feed-forward (6.127).', 'bool'),
+        Param('estimated', '', 'Extra entries of state_estimate (comma-separated: gamma1, '
+              'Omega2, k, gamma2, delta, d2, d4) taken into the model at every tick: its '
+              "linearization, flat setpoint and feed-forward; '' for the nominal model. The "
+              "estimator's `estimated` must list them.", 'str', read_only=True),
         Param('u_max', 50.0, 'Voltage limit |u| <= u_max.', lo=0.0, lo_open=True),
         Param('ff_gate', 0.2, 'Carrier mode: no feed-forward where |cos ντ| < ff_gate.',
               lo=0.0, hi=1.0),
@@ -133,7 +142,7 @@ def controller_from_values(model_name, v):
     ctrl = HInfController(model, FlatSetpoint(model, reference_from_values(v)),
                           weight_matrix('Q', v['Q'], model.n), v['r'], v['rho'],
                           v['method'], v['feedforward'], v['u_max'], v['ff_gate'],
-                          slew_rate=v['slew_rate'])
+                          slew_rate=v['slew_rate'], estimated=extra_names(v['estimated']))
     check_rho(ctrl, v)
     return ctrl
 

@@ -3,10 +3,14 @@
 Weights and covariances are lists of n diagonal or n² row-major entries, shaped and checked
 by the filters' `numerics.weights.weight_matrix`.
 """
+import numpy as np
+
 from mems_control.config import actuator_methods
 from mems_control.config.models import loop_io_specs, model_from_values, model_param_specs
 from mems_control.config.schema import ConfigError, Param
 from mems_control.numerics.estimators import ESTIMATORS, make_estimator
+from mems_control.numerics.estimators.augmented import AugmentedModel, is_force
+from mems_control.numerics.weights import weight_matrix
 from mems_sim.models import MODELS
 
 
@@ -56,7 +60,63 @@ def estimator_params(model_name, method='hinf_kf'):
         Param('W', [1.0] * n, 'H-infinity weight W (6.124) (n diagonal or n² entries).',
               'float_list'),
         Param('theta', 0.0, 'H-infinity level θ (6.124); 0 is the Kalman filter.', lo=0.0),
+        Param('sigma_v', 0.0, "The sensor noise σ_v: when > 0, R = σ_v² I (the plant's "
+              'sigma_v, given once to both in a scenario\'s /** section); 0: R as given.',
+              lo=0.0),
+        *augmentation_params(model_name),
     ]
+
+
+def augmentation_params(model_name):
+    """Return the joint estimation's parameters (`numerics.estimators.augmented`)."""
+    if model_name != 'vdp_duffing':
+        return []
+    return [
+        Param('estimated', '', 'Extra states estimated with x, comma-separated, published as '
+              'extra entries of state_estimate: model parameters gamma1, Omega2 (Ω²), k, '
+              'gamma2, delta (constant) and model-error forces d2, d4 on the force rows x2\', '
+              "x4\' (random walks); '' for none. The controller's `estimated` takes them into "
+              'its model.', 'str', read_only=True),
+        Param('estimated_Q', 1e-6, 'Process noise variance of an estimated parameter.',
+              lo=0.0),
+        Param('estimated_P0', 1e-2, 'Initial variance of an estimated parameter.', lo=0.0,
+              lo_open=True, read_only=True),
+        Param('force_Q', 1e-2, 'Process noise variance of an estimated force (random walk).',
+              lo=0.0),
+        Param('force_P0', 1.0, 'Initial variance of an estimated force.', lo=0.0,
+              lo_open=True, read_only=True),
+    ]
+
+
+def extra_names(text):
+    """Return the names of a comma-separated `estimated` value ('' → ())."""
+    return tuple(name.strip() for name in str(text).split(',') if name.strip())
+
+
+def augmented_filter_values(model, v):
+    """Return (model, Q, R, W, P0, x0) of the filter: augmented when `estimated` is set.
+
+    Q, W, P0 of the state as given (n diagonal or n² entries), block diagonal with the extra
+    states' (`estimated_Q`/`estimated_P0` per parameter, `force_Q`/`force_P0` per force, W 1);
+    x0 gets the model's θ and zero forces. R = σ_v² I when `sigma_v` > 0.
+    """
+    R = v['R'] if not v.get('sigma_v') else [v['sigma_v'] ** 2] * len(v['measured'])
+    extra = extra_names(v.get('estimated', ''))
+    if not extra:
+        return model, v['Q'], R, v['W'], v['P0'], v['initial_estimate']
+    aug = AugmentedModel(model, extra)
+    n = model.n
+    diag = {'Q': [v['force_Q'] if is_force(e) else v['estimated_Q'] for e in extra],
+            'P0': [v['force_P0'] if is_force(e) else v['estimated_P0'] for e in extra],
+            'W': [1.0] * len(extra)}
+    full = {}
+    for key in ('Q', 'W', 'P0'):
+        m = np.zeros((aug.n, aug.n))
+        m[:n, :n] = weight_matrix(key, v[key], n)
+        m[n:, n:] = np.diag(diag[key])
+        full[key] = m
+    x0 = np.concatenate([np.asarray(v['initial_estimate'], dtype=float), aug.initial_extra()])
+    return aug, full['Q'], R, full['W'], full['P0'], x0
 
 
 DEFAULT_METHOD = 'hinf_kf'
@@ -85,7 +145,7 @@ def estimator_from_values(model_name, v):
     """
     if v['method'] not in FILTERS:
         return actuator_methods.build_observer(v)
-    model = model_from_values(model_name, v)
+    model, Q, R, W, P0, x0 = augmented_filter_values(model_from_values(model_name, v), v)
     return make_estimator(
-        v['method'], model, tuple(v['measured']), v['dt'], Q=v['Q'], R=v['R'], W=v['W'],
-        theta=v['theta'], P0=v['P0'], x0=v['initial_estimate'], substeps=v['substeps'])
+        v['method'], model, tuple(v['measured']), v['dt'], Q=Q, R=R, W=W,
+        theta=v['theta'], P0=P0, x0=x0, substeps=v['substeps'])

@@ -73,13 +73,21 @@ def step_metrics(t, y, y_d, staircase):
     return steps
 
 
+def steady_limit_ticks(u, t, u_max):
+    """Ticks of the second half with the command at its limit, |u| ≥ u_max (1e-9 relative)."""
+    t = np.asarray(t, dtype=float)
+    u = np.abs(np.asarray(u, dtype=float)[t >= 0.5 * (t[0] + t[-1])])
+    return int(np.count_nonzero(u >= u_max * (1.0 - 1e-9)))
+
+
 def run_metrics(names, t, x, x_hat, x_d, u, infeasible_ticks=0, rejected_inputs=0,
-                contact=False, extra=None, measured=None, staircase=None):
+                contact=False, extra=None, measured=None, staircase=None, u_max=None):
     """metrics.json content for one run; arrays are ticks × n (u: ticks).
 
     `measured`: the measured state names (listed as 'measured'); `staircase`: a spec as
     `staircase_of` returns, which adds 'steps' (`step_metrics` of the first state against
-    its setpoint).
+    its setpoint); `u_max`: the command's limit, which adds 'steady_limit_ticks'
+    (`steady_limit_ticks`).
     """
     if len(t) == 0:
         raise ValueError('no ticks recorded: nothing to compute metrics from')
@@ -100,6 +108,8 @@ def run_metrics(names, t, x, x_hat, x_d, u, infeasible_ticks=0, rejected_inputs=
     }
     if measured is not None:
         out['measured'] = [str(nm) for nm in measured]
+    if u_max is not None:
+        out['steady_limit_ticks'] = steady_limit_ticks(u, t, float(u_max))
     if staircase:
         out['steps'] = step_metrics(t, np.asarray(x)[:, 0], np.asarray(x_d)[:, 0], staircase)
     if extra:

@@ -94,15 +94,22 @@ class FlatSetpoint:
         self.reference = reference
         self._ahead = None            # (t, at(t)) computed ahead by `prepare`
 
-    def at(self, t):
-        """(x_d, b·u_d): desired state (6.126) and the input term of x4' that holds it (6.127)."""
-        ahead = self._ahead
-        if ahead is not None and ahead[0] == t:
-            return ahead[1]
+    def at(self, t, model=None, d2=0.0, d4=0.0):
+        """(x_d, b·u_d): desired state (6.126) and the input term of x4' that holds it (6.127).
+
+        `model`, `d2`, `d4`: an estimated model and model-error forces (a controller that
+        corrects its model) in place of the nominal model; never from `prepare`'s value.
+        """
+        if model is None:
+            ahead = self._ahead
+            if ahead is not None and ahead[0] == t:
+                return ahead[1]
         y = self.reference.derivatives(t)
         if hasattr(y, 'tolist'):
             y = y.tolist()            # Python floats: the same arithmetic, ~3× cheaper
-        return self.model.flat_to_state(y), self.model.flat_to_input(y, t)
+        if model is None:
+            return self.model.flat_to_state(y), self.model.flat_to_input(y, t)
+        return model.flat_to_state(y, d2), model.flat_to_input(y, t, d2, d4)
 
     def prepare(self, t):
         """Compute `at(t)` now and keep it for the call at that t.

@@ -66,7 +66,8 @@ class ControllerNode(LoopNode):
         v = self.declare_params(controller_specs(self.model_name, self.method), self._apply)
         self.watchdog = Watchdog(self.ctrl, *watchdog_settings(v))
         self.state_names = MODELS[self.model_name].state_names
-        estimate_names = actuator_methods.ESTIMATE_NAMES if self.adaptive else self.state_names
+        estimate_names = actuator_methods.ESTIMATE_NAMES if self.adaptive else (
+            self.state_names + self.ctrl.estimated)     # + estimated parameters, forces
         self.tick_time = 0.0
         self.pub_cmd = self.create_publisher(JointState, 'voltage_command', self.qos)
         self.pub_sp = self.create_publisher(JointState, 'setpoint', self.qos)

@@ -70,6 +70,7 @@ def run_offline(params, progress=None, stop=None):
         infeasible_ticks=getattr(ctrl, 'infeasible_ticks', 0),
         rejected_inputs=getattr(est, 'rejected_inputs', 0),
         contact=out['stop'] == 'contact', measured=sim.measured, staircase=staircase_of(ctrl),
+        u_max=getattr(ctrl, 'u_max', None),
         extra={'stop_reason': out['stop'] or 'duration', 'command_misses': 0,
                'missing_commands': 0,
                'estimator_diagnostics': json_values(est.diagnostics()),

@@ -13,47 +13,25 @@ import pytest
 
 from mems_control.tools.session import LoopSession, prepare_params, run_closed_loop
 from mems_control.loop.closed_loop import run_loop
-from mems_control.config.files import config_dir, node_section
-from mems_control.numerics.controllers.hinf import HInfController
-from mems_control.numerics.estimators import make_estimator
+from mems_control.config.factories import loop_objects
+from mems_control.config.files import config_dir
 from mems_control.loop.metrics import run_metrics
-from mems_control.config.controller import reference_from_values
-from mems_control.numerics.setpoints import FlatSetpoint
-from mems_sim.models import make_model
-from mems_sim.simulator import PlantSimulator
 
 TRACKING_BOUND = {'x1': 0.02, 'x2': 0.03, 'x3': 0.03, 'x4': 0.06}
 ESTIMATION_BOUND = {'x2': 0.02, 'x4': 0.02}
-MODEL_KEYS = ('gamma1', 'gamma2', 'Omega', 'k', 'delta', 'nu')
 SCENARIOS = [f'vdp_setpoint{i}' for i in range(1, 7)]
 
 
-def flat_reference_values(section):
-    """Return a controller section's reference as 'reference.<field>' keys, as the node does."""
-    return {f'reference.{k}': v for k, v in section['reference'].items()}
-
-
 def core_loop(scenario='vdp_duffing', overrides=(), duration=None):
-    """Run the same loop as `mems run` without ROS: objects built from the scenario's YAML."""
+    """Run the same loop as `mems run` without ROS: the composition root's objects.
+
+    vdp_duffing's default estimates the model parameters with the state: the estimate
+    carries them as extra entries, which the controller takes into its model.
+    """
     params = prepare_params(scenario, duration, overrides=overrides)
-    p, e, c = (node_section(params, n) for n in ('plant', 'estimator', 'controller'))
-    model = make_model('vdp_duffing', {k: p[k] for k in MODEL_KEYS}, input_mode=p['input_mode'])
-    sim = PlantSimulator(model, p['initial_state'], p['dt'], p['substeps'], p['measured'],
-                         p['sigma_w'], p['sigma_v'], p.get('dropout', 0.0), p['seed'])
-    est = make_estimator(e['method'], model, tuple(e['measured']), e['dt'],
-                         Q=np.diag(e['Q']), R=np.diag(e['R']), W=np.diag(e['W']),
-                         theta=e['theta'], P0=np.diag(e['P0']), x0=e['initial_estimate'],
-                         substeps=e['substeps'])
-    ref = {'reference.kind': 'sines', 'reference.offset': 0.0, 'reference.amplitudes': [],
-           'reference.frequencies': [], 'reference.phases': [], 'reference.levels': [],
-           'reference.step_times': [], 'reference.transition': 1.0}
-    ref.update(flat_reference_values(c))
-    ctrl = HInfController(model, FlatSetpoint(model, reference_from_values(ref)), c['Q'],
-                          c['r'], c['rho'], c['method'], c['feedforward'], c['u_max'],
-                          c.get('ff_gate', 0.2))
-    steps = int(round(p['duration'] / p['dt']))
+    sim, est, ctrl, steps = loop_objects(params)
     out = run_loop(sim, est, ctrl, steps)
-    metrics = run_metrics(model.state_names, out['t'], out['x'], out['x_hat'], out['x_d'],
+    metrics = run_metrics(sim.model.state_names, out['t'], out['x'], out['x_hat'], out['x_d'],
                           out['u'], ctrl.infeasible_ticks)
     return metrics, out, ctrl
 
@@ -116,7 +94,12 @@ def test_ros_lockstep_run_meets_acceptance_and_equals_the_core_loop(tmp_path):
     assert (tmp_path / 'metrics.json').exists() and (tmp_path / 'params.yaml').exists()
     core, out, _ = core_loop()
     np.testing.assert_allclose(data['x'], out['x'], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(data['x_hat'], out['x_hat'], rtol=0, atol=1e-12)
     np.testing.assert_allclose(data['u'], out['u'], rtol=0, atol=1e-12)
+    # the estimated parameters, the estimate's extra entries, at the end of the run
+    diag = metrics['estimator_diagnostics']
+    for j, name in enumerate(('gamma1', 'Omega2', 'k', 'gamma2', 'delta')):
+        assert abs(diag[f'estimate_{name}'] - out['x_hat_extra'][-1, j]) <= 1e-12, name
 
 
 def test_ros_lockstep_run_with_dropouts_equals_the_core_loop(tmp_path):

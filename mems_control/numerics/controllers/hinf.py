@@ -14,7 +14,10 @@ Beyond the chapter (each a parameter):
   and the feed-forward u_d/cos(ντ) is gated to zero where |cos ντ| < `ff_gate`;
 - saturation at ±`u_max`, then the slew-rate limit |u_k − u_{k−1}| ≤ `slew_rate`·Ts
   (`command_guard.SlewRateLimit`; 0, the default, is off);
-- method 'lqr' is the same law with ρ = ∞ (no disturbance term), the baseline.
+- method 'lqr' is the same law with ρ = ∞ (no disturbance term), the baseline;
+- `estimated`: names of extra entries of the estimate (model parameters, model-error forces,
+  `numerics.estimators.augmented`) taken into the model at every tick: its linearization, the
+  flat setpoint (6.126) and the feed-forward (6.127) are then those of the estimated model.
 """
 import math
 import time
@@ -22,6 +25,7 @@ import time
 import numpy as np
 
 from mems_control.numerics.controllers.command_guard import SlewRateLimit
+from mems_control.numerics.estimators.augmented import check_extra, model_of_estimate
 from mems_control.numerics.riccati.per_tick import PerTickRiccatiSolver
 from mems_control.numerics.riccati.rho_min import rho_min
 from mems_control.numerics.weights import weight_matrix
@@ -33,8 +37,10 @@ class HInfController:
     """Per-tick linearization + Riccati solve + (6.112) feedback (+ optional feed-forward)."""
 
     def __init__(self, model, setpoint, Q=None, r=0.01, rho=6.0, method='hinf',
-                 feedforward=True, u_max=50.0, ff_gate=0.2, solver=None, slew_rate=0.0):
+                 feedforward=True, u_max=50.0, ff_gate=0.2, solver=None, slew_rate=0.0,
+                 estimated=()):
         self.model = model
+        self.estimated = check_extra(model, estimated)
         self.setpoint = setpoint
         # trust_fast_infeasible: an infeasibility the fast path proved is not re-checked by
         # scipy (same verdicts, ~0.4 ms instead of ~2.3 ms on the carrier zeros).
@@ -62,6 +68,7 @@ class HInfController:
         No last valid P, no warm start, no previous command; counters and parameters are kept.
         """
         self.P = None                 # last valid Riccati solution
+        self.last_model = self.model  # the model of the last tick (the estimated one)
         self.u_prev = 0.0
         self.last_x = None
         self.solver.reset(clear_last_valid=True)
@@ -93,7 +100,7 @@ class HInfController:
         """
         if x_hat is None:
             x_hat = self.last_x if self.last_x is not None else np.zeros(self.model.n)
-        A = self.model.jacobian(x_hat)
+        A = (self.last_model if self.estimated else self.model).jacobian(x_hat)
         B = self.model.input_matrix(0.0) / self.model.input_gain(0.0)
         return rho_min(A, B, self.Q if Q is None else Q, self.r if r is None else r,
                        fast=True, pace=pace)
@@ -101,10 +108,18 @@ class HInfController:
     def compute(self, t, x_hat):
         """Command u at time t from the estimate x̂ (6.112), saturated."""
         x_hat = np.asarray(x_hat, dtype=float)
-        x_d, ff = self.setpoint.at(t)
+        model = self.model
+        if self.estimated:
+            n = model.n
+            model, d2, d4 = model_of_estimate(model, self.estimated, x_hat[n:])
+            x_hat = x_hat[:n]
+            x_d, ff = self.setpoint.at(t, model, d2, d4)
+        else:
+            x_d, ff = self.setpoint.at(t)
         self.last_setpoint = x_d
-        A = self.model.jacobian(x_hat)
-        B = self.model.input_matrix(t)
+        self.last_model = model
+        A = model.jacobian(x_hat)
+        B = model.input_matrix(t)
         self.last_x = x_hat
         t0 = time.perf_counter()
         sol = self.solver.solve(A, B, self.Q, self.r, self.effective_rho)
@@ -119,7 +134,7 @@ class HInfController:
         if self.P is not None:
             u = -float(B[:, 0] @ self.P @ (x_hat - x_d)) / self.r
         if self.feedforward:
-            b = self.model.input_gain(t)
+            b = model.input_gain(t)
             if abs(b) >= self.ff_gate:
                 u += ff / b
         if not math.isfinite(u):

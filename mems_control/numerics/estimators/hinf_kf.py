@@ -431,8 +431,11 @@ class HInfinityKalmanFilter(_FilterBase):
         return x.copy()
 
     def diagnostics(self):
-        """Counters and health figures for /diagnostics."""
+        """Counters and health figures for /diagnostics; the extra states' estimates."""
+        extra = getattr(self.model, 'extra', ())     # an `augmented.AugmentedModel`'s
+        values = self._x[self.n - len(extra):].tolist() if extra else []
         return {
+            **{f'estimate_{name}': v for name, v in zip(extra, values)},
             'method': self.method,
             'steps': self.steps,
             'theta': self._theta,
