@@ -43,6 +43,9 @@ def add_arguments(parser):
                         help='history depth of the loop topics in the realtime runs (default 1)')
     parser.add_argument('--baseline-executor', choices=('single',), default='single',
                         help='executor of the realtime baseline runs')
+    parser.add_argument('--fleet', action='store_true',
+                        help='also the fleet on one host (N = 1 ... 16 devices at 100 and 250 '
+                        'Hz, one process per role) and the loops across hosts')
     parser.add_argument('--log', metavar='FILE',
                         help='file for what the nodes print while the bench runs (default: '
                         'mems_bench-<time>.log in the temporary folder)')
@@ -101,7 +104,8 @@ def cmd_bench(args):
                         reliable=args.reliable, qos_depth=args.qos_depth,
                         baseline_executor=args.baseline_executor, domain=domain, log=log,
                         repeats=max(1, args.repeats),
-                        sweep=not getattr(args, 'no_sweep', False))
+                        sweep=not getattr(args, 'no_sweep', False),
+                        fleet=getattr(args, 'fleet', False))
     print(format_table(res))
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as fh:

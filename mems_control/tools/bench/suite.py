@@ -42,7 +42,7 @@ def machine_info():
 
 def run_bench(quick=False, realtime=True, rates=REALTIME_RATES, seconds=None, soak=0.0,
               baseline_executor='single', reliable=False, qos_depth=1, domain=None, log=None,
-              repeats=3, sweep=True):
+              repeats=3, sweep=True, fleet=False):
     """Run every section; return the JSON-able result (with `targets`).
 
     The 1 kHz EventsExecutor run, the one the targets judge, is repeated `repeats` times (its
@@ -108,6 +108,11 @@ def run_bench(quick=False, realtime=True, rates=REALTIME_RATES, seconds=None, so
     if soak:
         log(f'soak: {soak:g} s at 1 kHz ...')
         res['soak'] = bench_soak(soak, reliable=reliable, qos_depth=qos_depth, domain=domain)
+    if fleet:       # --fleet: the scaling on one host ...
+        from mems_control.tools.bench.fleet import bench_fleet
+        res['fleet'] = bench_fleet(quick=quick, reliable=reliable, qos_depth=qos_depth,
+                                   domain=domain, log=log)
+        # ... and, here, the loops across hosts (res['hosts'])
     if sweep:
         from mems_control.tools.bench.sweep import bench_sweep
         res['sweep'] = bench_sweep(quick=quick, log=log)

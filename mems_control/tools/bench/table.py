@@ -155,6 +155,9 @@ def format_table(res):
         lines += _realtime_lines(res['realtime'])
     if 'soak' in res:
         lines += ['', format_soak(res['soak'])]
+    if res.get('fleet'):
+        from mems_control.tools.bench.fleet import fleet_lines
+        lines += fleet_lines(res['fleet'])
     if res.get('sweep'):
         from mems_control.tools.bench.sweep import sweep_lines
         lines += sweep_lines(res['sweep'])

@@ -6,6 +6,8 @@ TARGETS = {
     'lockstep_steps_per_s': 5000.0,
     'realtime_in_time': 0.99,          # at 1 kHz
     'realtime_p99_us': 1500.0,
+    'fleet_8x250hz_min_in_time': 0.99,     # every device of 8 at 250 Hz
+    'fleet_8x250hz_p99_us': 2000.0,        # the worst device's p99
 }
 
 
@@ -50,6 +52,7 @@ def targets(res):
         out['realtime_1khz_p99_us'] = {'value': p99, 'target': TARGETS['realtime_p99_us'],
                                        'met': (p99 is not None
                                                and p99 <= TARGETS['realtime_p99_us'])}
+    out.update(fleet_targets(res.get('fleet', ())))
     if 'soak' in res:
         growth = {k: v['rss_growth_kb'] for k, v in res['soak']['nodes'].items()}
         out['soak_rss_growth_kb'] = {'value': growth, 'target': '<= 1% of RSS',
@@ -57,3 +60,17 @@ def targets(res):
                                                 for g, v in zip(growth.values(),
                                                                 res['soak']['nodes'].values()))}
     return out
+
+
+def fleet_targets(points):
+    """Return the fleet's targets: 8 devices at 250 Hz, one process per role, staggered."""
+    point = next((p for p in points if p['devices'] == 8 and p['rate_hz'] == 250.0
+                  and p['layout'] == 'role' and p['stagger']), None)
+    if point is None:
+        return {}
+    it, p99 = point.get('in_time_min'), point.get('p99_us_max')
+    t_it, t_p99 = TARGETS['fleet_8x250hz_min_in_time'], TARGETS['fleet_8x250hz_p99_us']
+    return {'fleet_8x250hz_min_in_time': {'value': it, 'target': t_it,
+                                          'met': it is not None and it >= t_it},
+            'fleet_8x250hz_p99_us': {'value': p99, 'target': t_p99,
+                                     'met': p99 is not None and p99 <= t_p99}}
