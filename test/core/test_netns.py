@@ -95,8 +95,8 @@ def test_open_and_close_touch_only_what_the_pair_made():
         assert ipaddress.ip_address(pair.address['a']) in pair.subnet
         # the veth ends are made inside the namespaces: never in the machine's own
         add = next(c for c in ip.calls if c[:2] == ['link', 'add'])
-        assert add[3:5] == ['netns', pair.names.ns_a] and add[-2:] == ['netns',
-                                                                        pair.names.ns_b]
+        assert add[3:5] == ['netns', pair.names.ns_a]
+        assert add[-2:] == ['netns', pair.names.ns_b]
         pair.link(False)
         pair.link(True)
         assert pair.prefix('b')[-1] == pair.names.ns_b
@@ -120,8 +120,8 @@ def test_a_failure_half_way_through_set_up_removes_what_was_made():
     with pytest.raises(netns.NetnsError, match='link add'):
         with pair:
             pytest.fail('the body must not run')
-    assert sorted(ip.deleted()) == sorted(ip.added()) == sorted([pair.names.ns_a,
-                                                                  pair.names.ns_b])
+    made = sorted([pair.names.ns_a, pair.names.ns_b])
+    assert sorted(ip.deleted()) == sorted(ip.added()) == made
     ip = FakeIp(fail_on=['netns', 'add', netns.pair_names(9, 0).ns_b])
     pair = netns.HostPair(ip, pid=9)
     pair.names = netns.pair_names(9, 0)

@@ -9,6 +9,7 @@ across the hosts computes what the same loop computes on one host, bit for bit (
 recorded by a recorder node, the bags' trajectories compared).
 """
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -23,6 +24,7 @@ from mems_control.tools.bench.realtime import NODE_MODULES, _node_env, bench_rea
 HOST_OF = {'plant': 'a', 'estimator': 'b', 'controller': 'b', 'recorder': 'b'}
 MODULES = {**NODE_MODULES, 'recorder': 'mems_control.ros.recorder_node'}
 STALL = 'no command for sample'       # the plant's lockstep timeout line
+SAMPLE_0 = 'no command for sample t=0.0000 '
 TRAJECTORY = ('t', 'x', 'x_hat', 'x_d', 'u', 'meas_ns', 'y')
 
 
@@ -65,34 +67,51 @@ def lockstep_argv(node, params_file, out, duration, seed):
 
 
 def lockstep_run(bag, duration, seed, domain, scenario='vdp_duffing', node_prefix=None,
-                 node_env=None, timeout=300.0):
+                 node_env=None, timeout=300.0, attempts=3):
     """Run the lockstep loop and a recorder as four processes to the plant's end.
 
-    The bag goes to `bag`; returns {'wall_s': plant's run time, 'exit': {node: code}}. A
-    process that fails, or a plant not done within `timeout` s, is a RuntimeError with the
-    end of its stderr.
+    The bag goes to `bag`; returns {'attempts': runs made, 'exit': {node: code}}. A run whose
+    sample 0 got no command (a start-up race of the DDS matching: the plant sees the
+    controller's publisher before that publisher has matched the plant's subscription) is
+    made again, at most `attempts` times in all; any other miss, a process that fails, or a
+    plant not done within `timeout` s, is a RuntimeError with the end of each stderr.
     """
     from mems_control.config.files import resolve_scenario
     params_file = resolve_scenario(scenario)
+    for attempt in range(1, attempts + 1):
+        if os.path.isdir(bag):
+            shutil.rmtree(bag)
+        stall, codes, tails = _lockstep_once(bag, params_file, duration, seed, domain,
+                                             node_prefix or {}, node_env or {}, timeout)
+        if not (stall and SAMPLE_0 in tails['plant'] and attempt < attempts):
+            break
+    if stall or any(codes.values()) or not os.path.isdir(bag):
+        why = 'a command missed its sample, ' if stall else ''
+        raise RuntimeError(f'lockstep run failed ({why}exit codes {codes}, attempt '
+                           f'{attempt}): ' + '; '.join(f'{n}: {t[-800:]!r}'
+                                                       for n, t in tails.items()))
+    return {'attempts': attempt, 'exit': codes}
+
+
+def _lockstep_once(bag, params_file, duration, seed, domain, prefix, node_env, timeout):
+    """One recorded lockstep run: (stalled, {node: exit code}, {node: stderr})."""
     env = _node_env(domain)
     procs, logs = {}, {}
     t0 = time.monotonic()
+    stalled = False
     try:
         for node in ('controller', 'estimator', 'recorder', 'plant'):
             logs[node] = tempfile.TemporaryFile('w+', encoding='utf-8')
             procs[node] = subprocess.Popen(
-                [*(node_prefix or {}).get(node, ()),
-                 *lockstep_argv(node, params_file, bag, duration, seed)],
-                env={**env, **(node_env or {}).get(node, {})}, stdout=subprocess.DEVNULL,
+                [*prefix.get(node, ()), *lockstep_argv(node, params_file, bag, duration, seed)],
+                env={**env, **node_env.get(node, {})}, stdout=subprocess.DEVNULL,
                 stderr=logs[node], text=True)
-        stalled = False
         while procs['plant'].poll() is None and time.monotonic() - t0 < timeout:
             logs['plant'].seek(0)
             if STALL in logs['plant'].read():     # a lockstep miss: not the loop's result
                 stalled = True
                 break
             time.sleep(0.2)
-        wall = time.monotonic() - t0
     finally:
         for p in procs.values():
             if p.poll() is None:
@@ -103,24 +122,27 @@ def lockstep_run(bag, duration, seed, domain, scenario='vdp_duffing', node_prefi
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
-    codes = {node: p.returncode for node, p in procs.items()}
     tails = {}
     for node, fh in logs.items():
         fh.seek(0)
-        tails[node] = fh.read()[-800:]
+        tails[node] = fh.read()
         fh.close()
-    if stalled or any(codes.values()) or not os.path.isdir(bag):
-        why = 'a command missed its sample, ' if stalled else ''
-        raise RuntimeError(f'lockstep run failed ({why}exit codes {codes}): '
-                           + '; '.join(f'{n}: {t!r}' for n, t in tails.items()))
-    return {'wall_s': wall, 'exit': codes}
+    return stalled, {node: p.returncode for node, p in procs.items()}, tails
 
 
 def trajectory(bag):
-    """The recorded run's arrays (`TRAJECTORY`: stamps, states, estimates, commands, y)."""
-    from mems_control.tools.bag_io import read_run
+    """The recorded run's arrays (`TRAJECTORY`: stamps, states, estimates, commands, y).
+
+    Also `steps_per_s`: the loop's rate from the recorder's receive times of true_state.
+    """
+    from mems_control.tools.bag_io import read_messages, read_run
     run = read_run(bag, with_params=False)
-    return {k: np.asarray(getattr(run, k)) for k in TRAJECTORY}
+    out = {k: np.asarray(getattr(run, k)) for k in TRAJECTORY}
+    received = [t for t, _ in read_messages(bag, [run.namespace.rstrip('/') + '/true_state'])[0]
+                .popitem()[1]]
+    span = (received[-1] - received[0]) * 1e-9 if len(received) > 1 else 0.0
+    out['steps_per_s'] = (len(received) - 1) / span if span > 0 else None
+    return out
 
 
 def identical(a, b):
@@ -146,10 +168,10 @@ def lockstep_across(duration, seed, domain, discovery='subnet', folder=None):
     b = trajectory(os.path.join(folder, 'across'))
     differ = identical(a, b)
     ticks = int(len(a['t']))
-    out.update({'one_host': {'wall_s': one['wall_s'], 'ticks': ticks,
-                             'steps_per_s': ticks / one['wall_s']},
-                'across': {'wall_s': across['wall_s'], 'ticks': int(len(b['t'])),
-                           'steps_per_s': len(b['t']) / across['wall_s']},
+    out.update({'one_host': {'attempts': one['attempts'], 'ticks': ticks,
+                             'steps_per_s': a['steps_per_s']},
+                'across': {'attempts': across['attempts'], 'ticks': int(len(b['t'])),
+                           'steps_per_s': b['steps_per_s']},
                 'differ': differ, 'equal': not differ and ticks > 0, 'ticks': ticks,
                 'folder': folder, 'discovery': discovery})
     return out
@@ -187,8 +209,12 @@ def format_hosts(res):
              f'latency p50 {lat["p50_us"]:.0f} us, p99 {lat["p99_us"]:.0f} us, max '
              f'{lat["max_us"]:.0f} us; {r["hosts"]["link_tx_bytes"] / 1e6:.1f} MB over the '
              'link',
-             f'  lockstep {ls["ticks"]} ticks: one host {ls["one_host"]["steps_per_s"]:.0f} '
-             f'steps/s (processes, with start-up), across {ls["across"]["steps_per_s"]:.0f}; '
-             'recorded trajectories '
+             f'  lockstep {ls["ticks"]} ticks (four processes, reliable QoS): one host '
+             f'{_rate(ls["one_host"])}, across {_rate(ls["across"])} steps/s; recorded '
+             'trajectories '
              + ('bit-identical' if ls['equal'] else f'DIFFER in {", ".join(ls["differ"])}')]
     return '\n'.join(lines)
+
+
+def _rate(run):
+    return '?' if run['steps_per_s'] is None else f'{run["steps_per_s"]:.0f}'
