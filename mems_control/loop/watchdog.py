@@ -1,46 +1,88 @@
 """The controller's watchdog and its safe command, driven by events (no ROS).
 
-Safe state: an estimate was accepted before and the latest /clock is more than `periods`
-sample periods after it (`periods` 0: off). While safe, every /clock tick's sample is answered
-with the safe command (`command_guard.safe_value`): 0 (`zero`) or the last command computed
-from an estimate decayed as u·exp(−(t − t_last)/τ) (`hold`, t_last that estimate's stamp,
-τ = `decay`), through the controller's saturation and slew limit (`external_command`).
+The watchdog tells a late estimate from a dead estimator. Besides the estimates and the /clock
+ticks it is told what is known of the estimator's publisher (`link`): UNKNOWN (nothing tells:
+no liveliness is offered), ALIVE (its liveliness is asserted: the process runs, whatever its
+Python thread is doing) or LOST (its liveliness lapsed, or it left the graph). With a, the age
+of the last estimate at the latest /clock, in sample periods, the safe state is entered when
 
-The next estimate ends the safe state; one stamped with a sample a safe command answered
-already gets no command (counted in `superseded`). A relaxed or disabled watchdog ends it at
-the next tick, a clock reset (a restarted plant) at once.
+* LOST and a > `periods`: dead, safe at once, also between two ticks (`link` answers the
+  latest sample when its estimate is overdue);
+* ALIVE and a > `late_periods`: alive but silent for that long (stuck, or degraded and no
+  longer publishing). Until then a late estimate is waited for: nothing is published, the
+  plant holds the last command, and the estimate answers its sample when it comes;
+* UNKNOWN and a > `periods`: the period count alone.
+
+A lapse of liveliness while the estimates come on time (a busy machine delays the
+middleware's assertions too) is no trip. `periods` 0 turns the watchdog off.
+
+While safe, every /clock tick's sample is answered with the safe command
+(`command_guard.safe_value`): 0 (`zero`) or the last command computed from an estimate decayed
+as u·exp(−(t − t_last)/τ) (`hold`, t_last that estimate's stamp, τ = `decay`), through the
+controller's saturation and slew limit (`external_command`). The next estimate ends the safe
+state; one stamped with a sample a safe command answered already gets no command (counted in
+`superseded`). Once safe, the bound is `periods` whatever the link. A relaxed or disabled
+watchdog ends it at the next tick, a clock reset (a restarted plant) at once.
 """
 from mems_control.numerics.controllers.command_guard import safe_value
 
 ENTERED, LEFT = 'entered', 'left'     # the state changes the events return
+UNKNOWN, ALIVE, LOST = 'unknown', 'alive', 'lost'   # what is known of the estimator
 
 
 class Watchdog:
     """The safe state of a controller (`external_command(t, u)` → the command applied).
 
-    `estimate`, `clock` and `reset` return the state change they caused (ENTERED, LEFT or
-    None) with what to publish; `commanded` records a command of the law.
+    `estimate`, `clock`, `link` and `reset` return the state change they caused (ENTERED,
+    LEFT or None) with what to publish; `commanded` records a command of the law.
     """
 
-    def __init__(self, controller, periods=4, mode='zero', decay=1.0):
+    def __init__(self, controller, periods=4, mode='zero', decay=1.0, late_periods=None):
         self.controller = controller
-        self.configure(periods, mode, decay)
+        self.configure(periods, mode, decay, late_periods)
         self.safe = False
         self.entries = 0              # times the safe state was entered
+        self.dead_entries = 0         # ... of them with the estimator's link lost
         self.superseded = 0           # estimates for a sample a safe command answered
         self.last_estimate_ns = None  # stamp of the last accepted estimate
         self.answered_ns = -1         # newest sample a command answered
         self.u_law = 0.0              # the last command computed from an estimate
+        self.state = UNKNOWN          # the estimator's link
+        self.clock_ns = None          # the latest /clock stamp and period
+        self.period_ns = None
+        self.max_age_periods = 0.0    # the oldest estimate a tick found (alive or not)
+        self.late_ticks = 0           # ticks that found the estimate overdue and waited
 
-    def configure(self, periods, mode, decay):
-        """Take new settings (runtime parameters), applied from the next event."""
+    def configure(self, periods, mode, decay, late_periods=None):
+        """Take new settings (runtime parameters), applied from the next event.
+
+        `late_periods` None: the same as `periods` (no distinction).
+        """
         self.periods, self.mode, self.decay = int(periods), mode, float(decay)
+        self.late_periods = self.periods if late_periods is None else int(late_periods)
+
+    def bound(self):
+        """Return the age in periods beyond which the watchdog is safe (0: off).
+
+        Once safe, `periods` whatever the link: only an estimate (or a relaxed watchdog)
+        ends the safe state, not a restarted estimator's liveliness alone.
+        """
+        if self.periods <= 0:
+            return 0
+        if self.state == ALIVE and not self.safe:
+            return max(self.late_periods, self.periods)
+        return self.periods
+
+    def age_periods(self, t_ns, period_ns):
+        """Age of the last estimate at t_ns in periods (None: no estimate or no period)."""
+        if self.last_estimate_ns is None or not period_ns:
+            return None
+        return (t_ns - self.last_estimate_ns) / period_ns
 
     def stale(self, t_ns, period_ns):
-        """Tell whether a /clock at t_ns is more than `periods` periods after the estimate."""
-        return (self.periods > 0 and self.last_estimate_ns is not None
-                and period_ns is not None
-                and t_ns - self.last_estimate_ns > self.periods * period_ns)
+        """Tell whether a /clock at t_ns is past the current link's bound."""
+        age, limit = self.age_periods(t_ns, period_ns), self.bound()
+        return limit > 0 and age is not None and age > limit
 
     def estimate(self, t_ns):
         """Take an accepted estimate stamped t_ns; return (answer, change).
@@ -64,12 +106,34 @@ class Watchdog:
 
         `period_ns` is the sample period (None while unknown: never stale).
         """
+        self.clock_ns, self.period_ns = t_ns, period_ns
+        age = self.age_periods(t_ns, period_ns)
+        if age is not None and age > self.max_age_periods:
+            self.max_age_periods = age
         if not self.stale(t_ns, period_ns):
+            if age is not None and age > self.periods > 0:
+                self.late_ticks += 1
             return None, self._leave()
+        return self._safe_answer(t_ns)
+
+    def link(self, state):
+        """Take what is now known of the estimator (UNKNOWN, ALIVE, LOST).
+
+        Returns (safe command for the latest /clock sample or None, change): a LOST link
+        whose estimate is overdue goes safe at once, without waiting for the next tick.
+        """
+        self.state = state
+        t_ns = self.clock_ns
+        if self.safe or t_ns is None or not self.stale(t_ns, self.period_ns):
+            return None, None
+        return self._safe_answer(t_ns)
+
+    def _safe_answer(self, t_ns):
         change = None
         if not self.safe:
             self.safe = True
             self.entries += 1
+            self.dead_entries += self.state == LOST
             change = ENTERED
         if t_ns <= self.answered_ns:
             return None, change
@@ -93,11 +157,12 @@ class Watchdog:
     def reset(self):
         """Forget estimates and answers (the clock went back: a restarted plant).
 
-        The counters are kept. Returns the change.
+        The counters and the link are kept. Returns the change.
         """
         self.last_estimate_ns = None
         self.answered_ns = -1
         self.u_law = 0.0
+        self.clock_ns = None
         return self._leave()
 
     def _leave(self):

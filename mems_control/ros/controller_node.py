@@ -7,7 +7,9 @@ Methods: `hinf` (6.96–6.112) and `lqr` (ρ = ∞, the baseline) for the couple
 estimate (`x v q y_ddot e1_tilde`) and never the plant's ζ or r_e.
 
 The node follows the plant's `clock`; its watchdog (`loop.watchdog`, both methods) answers each
-tick with the safe command while no estimate comes for more than `watchdog_periods` periods;
+tick with the safe command while no estimate comes for more than `watchdog_periods` periods
+(`watchdog_late_periods` while the estimator's liveliness on `estimator_alive` is asserted; a
+lapsed one with an overdue estimate at once: `ros.estimator_link`);
 entering and leaving are announced on /diagnostics at once (level ERROR while safe, message
 `safe state: ...`). A /clock that goes back (a restarted plant) resets the controller (stamp
 gate, watchdog, warm starts, adaptive weights and reference). Estimates stamped more than
@@ -38,13 +40,15 @@ from mems_control.loop.rho_min_worker import RhoMinWorker
 from mems_control.loop.sim_period import SimPeriod
 from mems_control.loop.watchdog import ENTERED, LEFT, Watchdog
 from mems_control.ros import fast_io
+from mems_control.ros.estimator_link import EstimatorLink
 from mems_control.ros.loop_node import ERROR, LoopNode, OK, WARN
 from mems_control.ros.runtime import main_for
 from mems_sim.models import MODELS
 
 
 def watchdog_settings(v):
-    return v['watchdog_periods'], v['safe_mode'], v['safe_decay']
+    return (v['watchdog_periods'], v['safe_mode'], v['safe_decay'],
+            v['watchdog_late_periods'])
 
 
 class ControllerNode(LoopNode):
@@ -79,6 +83,7 @@ class ControllerNode(LoopNode):
         self._read_est = fast_io.reader(estimate_names)
         self.create_subscription(JointState, 'state_estimate', self._on_estimate, self.qos,
                                  raw=fast_io.raw())
+        self._alive = EstimatorLink(self)
         self.follow_clock()
         sim_time = self.sim_time_periods(v)
         self._rho_period = None
@@ -146,6 +151,19 @@ class ControllerNode(LoopNode):
             self._publish_cmd(self._write_cmd(t_ns, (u,)))
         self._announce(change)
 
+    def on_link(self, state):
+        """Take what is known of the estimator now (`EstimatorLink`): dead goes safe at once."""
+        if self.watchdog is None:
+            return
+        if not self.active:
+            self.watchdog.state = state
+            return
+        u, change = self.watchdog.link(state)
+        if u is not None:
+            self.last_stamp_ns = self.watchdog.answered_ns
+            self._publish_cmd(self._write_cmd(self.last_stamp_ns, (u,)))
+        self._announce(change)
+
     def on_clock_inactive(self, t_ns):
         """Inactive (deactivated, or configured without autostart): the safe command."""
         u = self.watchdog.inactive_command(t_ns)
@@ -174,7 +192,7 @@ class ControllerNode(LoopNode):
     def _safe_message(self):
         return (f'safe state: no estimate for '
                 f'{self.clock_age_periods(self.watchdog.last_estimate_ns):.0f} periods, '
-                f'{self.watchdog.mode} command')
+                f'estimator {self.watchdog.state}, {self.watchdog.mode} command')
 
     def diagnostic_values(self):
         wd = self.watchdog
@@ -182,7 +200,10 @@ class ControllerNode(LoopNode):
         values.update({'tick_time_us': self.tick_time * 1e6, 'safe_state': wd.safe,
                        'safe_entries': wd.entries,
                        'estimate_age_periods': self.clock_age_periods(wd.last_estimate_ns),
-                       'superseded_estimates': wd.superseded})
+                       'superseded_estimates': wd.superseded, 'estimator_link': wd.state,
+                       'safe_entries_lost': wd.dead_entries,
+                       'max_estimate_age_periods': wd.max_age_periods,
+                       'late_ticks': wd.late_ticks})
         level = OK
         if not self.adaptive:
             values.update({'rho': self.ctrl.rho, 'rho_min': self.rho_worker.rho_min,

@@ -1,8 +1,10 @@
 """The `estimator` node: full state from sparse measurements.
 
 Subscribes `measurement`, `voltage_command` and the plant's `clock`, publishes
-`state_estimate` (stamp of the measurement used) and `/diagnostics`. Methods: `hinf_kf`
-(6.124–6.125), `ekf` (filterpy), and for the microactuator `flatness_observer` (6.43–6.44),
+`state_estimate` (stamp of the measurement used) and `/diagnostics`; its writer on
+`estimator_alive` never writes: it offers the liveliness the controller's watchdog follows.
+Methods: `hinf_kf` (6.124–6.125), `ekf` (filterpy), and for the microactuator
+`flatness_observer` (6.43–6.44),
 whose estimate carries `x v q y_ddot e1_tilde` (the flat ÿ and the innovation the adaptive
 controller needs). Which sample is stepped with which command, the losses and the degraded
 state: `loop.sample_pairing.SamplePairing`.
@@ -15,6 +17,7 @@ import time
 
 import numpy as np
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Empty
 
 from mems_control.config import actuator_methods
 from mems_control.config.estimator import (DEFAULT_METHOD, FILTERS, check_method,
@@ -24,7 +27,8 @@ from mems_control.config.schema import diag_or_full
 from mems_control.loop.rejection import InputRejected
 from mems_control.loop.sample_pairing import SamplePairing
 from mems_control.ros import fast_io
-from mems_control.ros.loop_node import ERROR, LoopNode, OK, WARN
+from mems_control.ros.loop_node import (ALIVE_TOPIC, ERROR, LoopNode, OK, WARN,
+                                        liveliness_qos)
 from mems_control.ros.runtime import main_for
 
 COMMAND_NAMES = ('voltage',)
@@ -60,6 +64,7 @@ class EstimatorNode(LoopNode):
             self._output = lambda x_hat: self.est.estimate_vector()
         self.measured = tuple(v['measured'])
         self.pub_est = self.create_publisher(JointState, 'state_estimate', self.qos)
+        self.pub_alive = self.create_publisher(Empty, ALIVE_TOPIC, liveliness_qos())
         # CDR bytes in and out on the loop topics (fast_io): no Python message objects
         self._write_est = fast_io.writer(self.state_names)
         self.bind_publish('_publish_est', self.pub_est)

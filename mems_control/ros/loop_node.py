@@ -11,7 +11,9 @@ with the kept stale sample stamped there, if any, then `on_clock` (`on_clock_ina
 inactive).
 """
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.duration import Duration
 from rclpy.parameter import Parameter
+from rclpy.qos import LivelinessPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
@@ -27,6 +29,20 @@ from mems_sim.models import MODELS
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 CLOCK_TOPIC = 'clock'
+ALIVE_TOPIC = 'estimator_alive'   # the estimator's liveliness: a writer that never writes
+LIVELINESS_LEASE_S = 0.008        # its lease: kill -9 seen by the controller within ~8 ms
+
+
+def liveliness_qos():
+    """Return the QoS of `ALIVE_TOPIC`: automatic liveliness, lease `LIVELINESS_LEASE_S`.
+
+    The middleware's own threads assert it (every 2/3 of the lease), whatever the node's
+    Python thread is doing: it lapses when the process dies or is starved of CPU.
+    """
+    return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                      liveliness=LivelinessPolicy.AUTOMATIC,
+                      liveliness_lease_duration=Duration(
+                          nanoseconds=int(LIVELINESS_LEASE_S * 1e9)))
 
 
 class LoopNode(ManagedNode):

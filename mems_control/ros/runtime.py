@@ -7,6 +7,12 @@ the node has finished or a signal came (the events are dispatched in the executo
 ~10 µs a message less than a Python `spin_once` loop); tests and `mems run` use
 `spin_once(timeout_sec=...)` loops. SIGINT and SIGTERM end the loop; nodes are destroyed and
 the context shut down, and the process exits 0.
+
+`--rt-priority N` (or `MEMS_RT_PRIORITY=N` in the environment; 0, the default: off) runs the
+process, and every thread it starts (the middleware's too), under SCHED_FIFO at priority N,
+set before rclpy starts: on a busy machine ordinary processes then no longer delay a tick or
+the middleware's liveliness assertions. It needs CAP_SYS_NICE or an rtprio limit
+(`ulimit -r`, /etc/security/limits.conf); without one the node says so and runs as usual.
 """
 import argparse
 import gc
@@ -29,6 +35,21 @@ def make_executor(kind, context):
     if kind == 'single':
         return rclpy.executors.SingleThreadedExecutor(context=context)
     raise ValueError(f'executor must be one of {EXECUTORS}, got {kind!r}')
+
+
+def apply_rt_priority(priority):
+    """Run this process (and the threads it starts later) under SCHED_FIFO at `priority`.
+
+    Returns None, or the reason it could not (the caller warns and goes on). 0: nothing.
+    """
+    if priority <= 0:
+        return None
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError, ValueError) as exc:
+        return (f'cannot run under SCHED_FIFO {priority} ({exc}): needs CAP_SYS_NICE or an '
+                'rtprio limit (ulimit -r); running at normal priority')
+    return None
 
 
 def check_params_files(ros_args):
@@ -111,6 +132,10 @@ def main_for(node_factory, description, argv=None):
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument('--executor', choices=EXECUTORS, default='events',
                         help='rclpy executor (default: events, the fast one)')
+    parser.add_argument('--rt-priority', type=int, metavar='N',
+                        default=os.environ.get('MEMS_RT_PRIORITY') or '0',
+                        help='SCHED_FIFO priority 1-99 of the process (default 0: off; '
+                        'MEMS_RT_PRIORITY)')
     ros_args = argv[argv.index('--ros-args'):] if '--ros-args' in argv else []
     try:
         check_params_files(ros_args)
@@ -120,6 +145,9 @@ def main_for(node_factory, description, argv=None):
     except Exception as exc:  # rcl's argument parser
         fail(f'invalid ROS arguments: {exc}')
     opts = parser.parse_args(own_args)
+    refused = apply_rt_priority(opts.rt_priority)
+    if refused:
+        print(f'warning: {refused}', file=sys.stderr)
     stop = StopFlag().install()
     context = rclpy.context.Context()
     try:

@@ -8,7 +8,7 @@ import math
 import pytest
 
 from mems_control.config.controller import controller_from_values, controller_params
-from mems_control.loop.watchdog import ENTERED, LEFT, Watchdog
+from mems_control.loop.watchdog import ALIVE, ENTERED, LEFT, LOST, UNKNOWN, Watchdog
 
 TS = 10_000_000
 
@@ -151,3 +151,113 @@ def test_reset_forgets_estimates_and_answers_keeps_counters():
     assert wd.reset() is None
     assert wd.clock(0, TS) == (None, None)        # no estimate since the reset
     assert answered(wd, 0, 0.5) == (True, None)   # stamp 0 answered again after the reset
+
+
+# -- late versus dead: the estimator's link (liveliness) -------------------------------------
+
+def run_estimates(wd, last):
+    """Clock and estimate for samples 0..last (period TS from sample 1), each answered."""
+    for k in range(last + 1):
+        wd.clock(k * TS, TS if k else None)
+        answered(wd, k, 0.5)
+
+
+def test_late_but_alive_waits_up_to_its_bound_then_goes_safe():
+    """ALIVE: ages up to late_periods are waited for (no command, no entry); beyond: safe."""
+    wd = Watchdog(PassThrough(), periods=4, late_periods=20)
+    assert wd.link(ALIVE) == (None, None)
+    run_estimates(wd, 1)
+    for k in range(2, 22):                       # ages 1..20 periods: late, waited for
+        assert wd.clock(k * TS, TS) == (None, None), k
+    assert not wd.safe and wd.entries == 0 and wd.late_ticks == 20 - 4
+    assert wd.max_age_periods == pytest.approx(20.0)
+    assert wd.clock(22 * TS, TS) == (0.0, ENTERED)   # age 21 > 20
+    assert wd.entries == 1 and wd.dead_entries == 0
+
+
+def test_late_estimate_answers_its_sample_and_nothing_was_entered():
+    """A burst of late ticks while alive: the estimates answer their samples when they come."""
+    wd = Watchdog(PassThrough(), periods=4, late_periods=20)
+    wd.link(ALIVE)
+    run_estimates(wd, 1)
+    for k in range(2, 12):                       # 10 ticks, no estimate (a stall)
+        assert wd.clock(k * TS, TS) == (None, None)
+    for k in range(2, 12):                       # the late estimates come, in order
+        assert answered(wd, k, 1.0) == (True, None)
+    assert wd.entries == 0 and wd.superseded == 0 and wd.answered_ns == 11 * TS
+
+
+def test_dead_goes_safe_at_once_when_the_link_is_lost_with_an_overdue_estimate():
+    """LOST with age > periods: the latest sample is answered at the event, between ticks."""
+    ctrl = PassThrough()
+    wd = Watchdog(ctrl, periods=4, late_periods=50)
+    wd.link(ALIVE)
+    run_estimates(wd, 1)
+    for k in range(2, 7):                        # ages 1..5: alive, so waited for
+        assert wd.clock(k * TS, TS) == (None, None)
+    u, change = wd.link(LOST)                    # the lease lapsed: age 5 > 4 at sample 6
+    assert (u, change) == (0.0, ENTERED) and wd.answered_ns == 6 * TS
+    assert wd.dead_entries == 1
+    assert ctrl.calls[-1][0] == pytest.approx(0.06)
+    assert wd.clock(7 * TS, TS) == (0.0, None)   # then one safe command per tick
+
+
+def test_lost_link_trips_at_periods_when_the_event_comes_early():
+    """LOST before the estimate is overdue: no trip at the event; the tick past `periods` trips."""
+    wd = Watchdog(PassThrough(), periods=4, late_periods=50)
+    wd.link(ALIVE)
+    run_estimates(wd, 1)
+    wd.clock(2 * TS, TS)
+    assert wd.link(LOST) == (None, None) and not wd.safe
+    for k in (3, 4, 5):                          # ages 2..4
+        assert wd.clock(k * TS, TS) == (None, None)
+    assert wd.clock(6 * TS, TS) == (0.0, ENTERED)
+
+
+def test_a_liveliness_lapse_while_estimates_come_on_time_is_no_trip():
+    """Lapses and returns of liveliness (a busy machine) between on-time estimates: no entry."""
+    wd = Watchdog(PassThrough(), periods=4, late_periods=50)
+    for k in range(200):
+        wd.clock(k * TS, TS if k else None)
+        if k % 7 == 3:
+            assert wd.link(LOST) == (None, None)
+        if k % 7 == 4:
+            assert wd.link(ALIVE) == (None, None)
+        answered(wd, k, 0.5)
+    assert wd.entries == 0 and not wd.safe
+
+
+def test_recovery_only_by_an_estimate_not_by_liveliness_alone():
+    """A restarted estimator's liveliness does not end the safe state; its first estimate does."""
+    wd = Watchdog(PassThrough(), periods=4, late_periods=50)
+    wd.link(ALIVE)
+    run_estimates(wd, 1)
+    for k in range(2, 7):
+        wd.clock(k * TS, TS)
+    wd.link(LOST)
+    assert wd.safe
+    assert wd.link(ALIVE) == (None, None)        # restarted: alive, no estimate yet
+    for k in range(7, 12):
+        assert wd.clock(k * TS, TS) == (0.0, None) and wd.safe
+    assert answered(wd, 12, 0.7) == (True, LEFT)
+    assert wd.clock(13 * TS, TS) == (None, None) and wd.entries == 1
+
+
+def test_unknown_link_keeps_the_period_count():
+    """No liveliness offered (UNKNOWN): the period count alone, as before the link existed."""
+    wd = Watchdog(PassThrough(), periods=3, late_periods=50)
+    assert wd.state == UNKNOWN
+    run_estimates(wd, 1)
+    for k in (2, 3, 4):
+        assert wd.clock(k * TS, TS) == (None, None)
+    assert wd.clock(5 * TS, TS) == (0.0, ENTERED)
+
+
+def test_late_bound_below_periods_is_periods():
+    """late_periods below periods never makes an alive estimator stricter than an unknown one."""
+    wd = Watchdog(PassThrough(), periods=4, late_periods=1)
+    wd.link(ALIVE)
+    run_estimates(wd, 0)
+    for k in (1, 2, 3, 4):
+        assert wd.clock(k * TS, TS) == (None, None)
+    assert wd.clock(5 * TS, TS) == (0.0, ENTERED)
