@@ -30,7 +30,7 @@ def add_arguments(parser):
                         help='realtime plant rates in Hz (default 250 500 1000)')
     parser.add_argument('--seconds', type=float,
                         help='wall seconds per realtime run (default 6; quick 1.5)')
-    parser.add_argument('--repeats', type=int, default=3,
+    parser.add_argument('--repeats', type=int, default=5,
                         help='runs of the 1 kHz EventsExecutor configuration (default 3; the '
                         'targets take the median run)')
     parser.add_argument('--no-sweep', action='store_true',
@@ -107,6 +107,9 @@ def cmd_bench(args):
                         sweep=not getattr(args, 'no_sweep', False),
                         fleet=getattr(args, 'fleet', False))
     print(format_table(res))
+    if 'hosts' in res:
+        from mems_control.tools.bench.hosts import format_hosts
+        print(format_hosts(res['hosts']))
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as fh:
             json.dump(res, fh, indent=2, default=json_default)

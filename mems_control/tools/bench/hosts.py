@@ -188,8 +188,11 @@ def bench_hosts(rate=500.0, seconds=6.0, lockstep_duration=2.0, seed=7, domain=N
     if not ok:
         return {'skipped': reason}
     domain = 150 + os.getpid() % 50 if domain is None else int(domain)
-    log(f'across two hosts (network namespaces): realtime {rate:g} Hz ...')
-    res = {'realtime': realtime_across(rate, seconds, discovery, domain, executor=executor,
+    log(f'across two hosts (network namespaces): realtime {rate:g} Hz, and on one host '
+        'beside it ...')
+    res = {'realtime_one_host': bench_realtime(rate, seconds, executor, reliable, qos_depth,
+                                               domain=domain),
+           'realtime': realtime_across(rate, seconds, discovery, domain, executor=executor,
                                        reliable=reliable, qos_depth=qos_depth)}
     log('across two hosts: lockstep, against the same loop on one host ...')
     res['lockstep'] = lockstep_across(lockstep_duration, seed, domain, discovery)
@@ -201,14 +204,11 @@ def format_hosts(res):
     if 'skipped' in res:
         return f'across two hosts: skipped ({res["skipped"]})'
     r, ls = res['realtime'], res['lockstep']
-    lat = r['latency']
     lines = [f'across two hosts (network namespaces, veth, UDPv4, discovery '
              f'{r["hosts"]["discovery"]}; plant | estimator + controller)',
-             f'  realtime {r["rate_hz"]:g} Hz {r["executor"]}: achieved '
-             f'{r["achieved_rate_hz"]:.0f} Hz, in time {100 * r["in_time_fraction"]:.1f}%, '
-             f'latency p50 {lat["p50_us"]:.0f} us, p99 {lat["p99_us"]:.0f} us, max '
-             f'{lat["max_us"]:.0f} us; {r["hosts"]["link_tx_bytes"] / 1e6:.1f} MB over the '
-             'link',
+             _realtime_line('across two hosts', r)
+             + f'; {r["hosts"]["link_tx_bytes"] / 1e6:.1f} MB over the link',
+             _realtime_line('one host (beside it)', res['realtime_one_host']),
              f'  lockstep {ls["ticks"]} ticks (four processes, reliable QoS): one host '
              f'{_rate(ls["one_host"])}, across {_rate(ls["across"])} steps/s; recorded '
              'trajectories '
@@ -218,3 +218,11 @@ def format_hosts(res):
 
 def _rate(run):
     return '?' if run['steps_per_s'] is None else f'{run["steps_per_s"]:.0f}'
+
+
+def _realtime_line(label, r):
+    lat = r['latency']
+    return (f'  realtime {r["rate_hz"]:g} Hz {r["executor"]}, {label}: achieved '
+            f'{r["achieved_rate_hz"]:.0f} Hz, in time {100 * r["in_time_fraction"]:.1f}%, '
+            f'latency p50 {lat["p50_us"]:.0f} us, p99 {lat["p99_us"]:.0f} us, max '
+            f'{lat["max_us"]:.0f} us')

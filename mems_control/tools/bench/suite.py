@@ -42,7 +42,7 @@ def machine_info():
 
 def run_bench(quick=False, realtime=True, rates=REALTIME_RATES, seconds=None, soak=0.0,
               baseline_executor='single', reliable=False, qos_depth=1, domain=None, log=None,
-              repeats=3, sweep=True, fleet=False):
+              repeats=5, sweep=True, fleet=False):
     """Run every section; return the JSON-able result (with `targets`).
 
     The 1 kHz EventsExecutor run, the one the targets judge, is repeated `repeats` times (its
@@ -96,10 +96,11 @@ def run_bench(quick=False, realtime=True, rates=REALTIME_RATES, seconds=None, so
     res['lockstep']['floor_loop_only'] = bench_messaging_floor(floor_steps, collector=False)
     res['realtime'] = []
     if realtime:
-        secs = seconds or (1.5 if quick else 6.0)
         for rate in (rates[:1] if quick else rates):
             for ex in (('events',) if quick else ('events', baseline_executor)):
-                runs = repeats if (rate == 1000.0 and ex == 'events') else 1
+                judged = rate == 1000.0 and ex == 'events'   # the runs the targets judge
+                runs = repeats if judged else 1
+                secs = seconds or (1.5 if quick else (10.0 if judged else 6.0))
                 for i in range(runs):
                     log(f'realtime, 3 processes, {rate:g} Hz, {ex} executor'
                         + (f' (run {i + 1} of {runs})' if runs > 1 else '') + ' ...')
@@ -112,7 +113,11 @@ def run_bench(quick=False, realtime=True, rates=REALTIME_RATES, seconds=None, so
         from mems_control.tools.bench.fleet import bench_fleet
         res['fleet'] = bench_fleet(quick=quick, reliable=reliable, qos_depth=qos_depth,
                                    domain=domain, log=log)
-        # ... and, here, the loops across hosts (res['hosts'])
+        # ... and the loops across hosts (two network namespaces; skipped where not root)
+        from mems_control.tools.bench.hosts import bench_hosts
+        res['hosts'] = bench_hosts(seconds=seconds or (1.5 if quick else 6.0),
+                                   lockstep_duration=0.5 if quick else 2.0, domain=domain,
+                                   log=log, reliable=reliable, qos_depth=qos_depth)
     if sweep:
         from mems_control.tools.bench.sweep import bench_sweep
         res['sweep'] = bench_sweep(quick=quick, log=log)
