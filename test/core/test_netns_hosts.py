@@ -1,0 +1,43 @@
+"""bench.hosts without ROS: the bit-for-bit comparison of two trajectories and the targets."""
+import numpy as np
+
+from mems_control.tools.bench.hosts import TRAJECTORY, identical
+from mems_control.tools.bench.targets import hosts_targets
+
+
+def _trajectory(seed=3, n=50):
+    rng = np.random.default_rng(seed)
+    out = {k: rng.standard_normal((n, 4)) for k in ('x', 'x_hat', 'x_d')}
+    out.update(t=np.arange(n) * 0.01, u=rng.standard_normal(n),
+               meas_ns=np.arange(n, dtype=np.int64) * 10_000_000,
+               y=rng.standard_normal((n, 2)))
+    return out
+
+
+def test_identical_finds_a_one_bit_difference_in_any_array():
+    a = _trajectory()
+    assert identical(a, _trajectory()) == []
+    for key in TRAJECTORY:
+        b = _trajectory()
+        flat = b[key].reshape(-1)
+        flat[7] = np.nextafter(flat[7], np.inf) if flat.dtype.kind == 'f' else flat[7] + 1
+        assert identical(a, b) == [key], key
+    b = _trajectory()
+    b['u'] = b['u'][:-1]                          # one tick fewer
+    assert identical(a, b) == ['u']
+    b = _trajectory()
+    b['x'] = b['x'].astype(np.float32).astype(np.float64)   # close, not equal
+    assert identical(a, b) == ['x']
+
+
+def test_hosts_targets():
+    assert hosts_targets(None) == {} and hosts_targets({'skipped': 'not root'}) == {}
+    res = {'realtime': {'in_time_fraction': 0.995}, 'lockstep': {'equal': True}}
+    out = hosts_targets(res)
+    assert out['hosts_realtime_500hz_in_time'] == {'value': 0.995, 'target': 0.99,
+                                                   'met': True}
+    assert out['hosts_lockstep_equal']['met'] is True
+    res = {'realtime': {'in_time_fraction': 0.98}, 'lockstep': {'equal': False}}
+    out = hosts_targets(res)
+    assert not out['hosts_realtime_500hz_in_time']['met']
+    assert not out['hosts_lockstep_equal']['met']
