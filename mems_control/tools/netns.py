@@ -247,7 +247,7 @@ class HostPair:
 
 
 def dds_environment(discovery='subnet', peer=None):
-    """The environment of a node on one of the hosts: DDS over UDP between machines.
+    """Return the environment of a node on one of the hosts: DDS over UDP between machines.
 
     ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` (multicast on the subnet); `discovery`
     'static' adds ``ROS_STATIC_PEERS=peer`` (unicast to the other host's address, for

@@ -30,7 +30,7 @@ LOG_TIME = re.compile(r'^\[(\w+)\] \[(\d+\.\d+)\] \[[^\]]*\]: (.*)$')
 
 
 def own_links():
-    """The machine's own interfaces as ``ip -br link`` lists them (name, state, address)."""
+    """List the machine's own interfaces as ``ip -br link`` does (name, state)."""
     out = subprocess.run([netns.IP, '-br', 'link'], capture_output=True, text=True,
                          check=True).stdout
     return sorted(line.split()[0] + ' ' + line.split()[1] for line in out.splitlines())

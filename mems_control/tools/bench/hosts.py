@@ -54,7 +54,7 @@ def realtime_across(rate, seconds, discovery='subnet', domain=None, **kwargs):
 
 
 def lockstep_argv(node, params_file, out, duration, seed):
-    """A node's command line in the recorded lockstep run (parameters over `params_file`)."""
+    """Return a node's command line in the recorded lockstep run (over `params_file`)."""
     argv = [sys.executable, '-m', MODULES[node], '--ros-args']
     if node == 'recorder':
         return argv + ['-p', f'output:={out}']
@@ -131,7 +131,7 @@ def _lockstep_once(bag, params_file, duration, seed, domain, prefix, node_env, t
 
 
 def trajectory(bag):
-    """The recorded run's arrays (`TRAJECTORY`: stamps, states, estimates, commands, y).
+    """Read the recorded run's arrays (`TRAJECTORY`: stamps, states, estimates, commands, y).
 
     Also `steps_per_s`: the loop's rate from the recorder's receive times of true_state.
     """
@@ -152,7 +152,7 @@ def identical(a, b):
 
 
 def lockstep_across(duration, seed, domain, discovery='subnet', folder=None):
-    """The recorded lockstep loop on one host, then across the hosts: both trajectories.
+    """Run the recorded lockstep loop on one host, then across the hosts; compare them.
 
     Returns {'one_host': {...}, 'across': {...}, 'differ': [...], 'equal': bool, 'ticks'}.
     """
@@ -179,7 +179,7 @@ def lockstep_across(duration, seed, domain, discovery='subnet', folder=None):
 
 def bench_hosts(rate=500.0, seconds=6.0, lockstep_duration=2.0, seed=7, domain=None,
                 discovery='subnet', log=None, executor='events', reliable=False, qos_depth=1):
-    """The realtime loop at `rate` Hz and the lockstep comparison across two hosts.
+    """Measure the realtime loop at `rate` Hz and compare the lockstep loop across two hosts.
 
     Returns {'skipped': reason} where namespaces cannot be made (not root, no `ip netns`).
     """
@@ -200,7 +200,7 @@ def bench_hosts(rate=500.0, seconds=6.0, lockstep_duration=2.0, seed=7, domain=N
 
 
 def format_hosts(res):
-    """The across-hosts lines of the bench's table."""
+    """Return the across-hosts lines of the bench's table."""
     if 'skipped' in res:
         return f'across two hosts: skipped ({res["skipped"]})'
     r, ls = res['realtime'], res['lockstep']
