@@ -6,8 +6,9 @@ no liveliness is offered), ALIVE (its liveliness is asserted: the process runs, 
 Python thread is doing) or LOST (its liveliness lapsed, or it left the graph). With a, the age
 of the last estimate at the latest /clock, in sample periods, the safe state is entered when
 
-* LOST and a > `periods`: dead, safe at once, also between two ticks (`link` answers the
-  latest sample when its estimate is overdue);
+* LOST and a > `periods`, or LOST and a sample waiting for its estimate for more than
+  `dead_wall_ns` of wall time (the lease; since its /clock, or since the last estimate if that
+  came later): dead, safe at once, also between two ticks (`link` answers the latest sample);
 * ALIVE and a > `late_periods`: alive but silent for that long (stuck, or degraded and no
   longer publishing). Until then a late estimate is waited for: nothing is published, the
   plant holds the last command, and the estimate answers its sample when it comes;
@@ -37,9 +38,13 @@ class Watchdog:
     LEFT or None) with what to publish; `commanded` records a command of the law.
     """
 
-    def __init__(self, controller, periods=4, mode='zero', decay=1.0, late_periods=None):
+    def __init__(self, controller, periods=4, mode='zero', decay=1.0, late_periods=None,
+                 dead_wall_ns=None):
         self.controller = controller
         self.configure(periods, mode, decay, late_periods)
+        self.dead_wall_ns = dead_wall_ns   # None: no wall-time criterion
+        self.waiting_since_ns = None       # wall time a sample began to wait for its estimate
+        self.now_ns = None                 # wall time of the latest event
         self.safe = False
         self.entries = 0              # times the safe state was entered
         self.dead_entries = 0         # ... of them with the estimator's link lost
@@ -82,15 +87,25 @@ class Watchdog:
     def stale(self, t_ns, period_ns):
         """Tell whether a /clock at t_ns is past the current link's bound."""
         age, limit = self.age_periods(t_ns, period_ns), self.bound()
-        return limit > 0 and age is not None and age > limit
+        if limit <= 0 or age is None:
+            return False
+        return age > limit or (self.state == LOST and self._silent())
 
-    def estimate(self, t_ns):
-        """Take an accepted estimate stamped t_ns; return (answer, change).
+    def _silent(self):
+        """Tell whether a sample has waited for its estimate more than `dead_wall_ns`."""
+        return (self.dead_wall_ns is not None and self.now_ns is not None
+                and self.waiting_since_ns is not None
+                and self.now_ns - self.waiting_since_ns > self.dead_wall_ns)
 
-        `answer` is False when a safe command has answered that sample already (the
-        estimate is superseded).
+    def estimate(self, t_ns, now_ns=None):
+        """Take an accepted estimate stamped t_ns (received at wall `now_ns`).
+
+        Returns (answer, change); `answer` is False when a safe command has answered that
+        sample already (the estimate is superseded).
         """
-        self.last_estimate_ns = t_ns
+        self.last_estimate_ns, self.now_ns = t_ns, now_ns
+        newest = self.clock_ns is None or t_ns >= self.clock_ns
+        self.waiting_since_ns = None if newest else now_ns
         answer = t_ns > self.answered_ns
         if not answer:
             self.superseded += 1
@@ -101,12 +116,16 @@ class Watchdog:
         self.u_law = u
         self.answered_ns = t_ns
 
-    def clock(self, t_ns, period_ns):
+    def clock(self, t_ns, period_ns, now_ns=None):
         """Take a /clock tick at t_ns; return (safe command for sample t_ns or None, change).
 
-        `period_ns` is the sample period (None while unknown: never stale).
+        `period_ns` is the sample period (None while unknown: never stale); `now_ns` the wall
+        time.
         """
-        self.clock_ns, self.period_ns = t_ns, period_ns
+        self.clock_ns, self.period_ns, self.now_ns = t_ns, period_ns, now_ns
+        if self.waiting_since_ns is None and (self.last_estimate_ns is None
+                                              or t_ns > self.last_estimate_ns):
+            self.waiting_since_ns = now_ns
         age = self.age_periods(t_ns, period_ns)
         if age is not None and age > self.max_age_periods:
             self.max_age_periods = age
@@ -116,13 +135,13 @@ class Watchdog:
             return None, self._leave()
         return self._safe_answer(t_ns)
 
-    def link(self, state):
-        """Take what is now known of the estimator (UNKNOWN, ALIVE, LOST).
+    def link(self, state, now_ns=None):
+        """Take what is now known of the estimator (UNKNOWN, ALIVE, LOST) at wall `now_ns`.
 
         Returns (safe command for the latest /clock sample or None, change): a LOST link
         whose estimate is overdue goes safe at once, without waiting for the next tick.
         """
-        self.state = state
+        self.state, self.now_ns = state, now_ns
         t_ns = self.clock_ns
         if self.safe or t_ns is None or not self.stale(t_ns, self.period_ns):
             return None, None
@@ -162,7 +181,7 @@ class Watchdog:
         self.last_estimate_ns = None
         self.answered_ns = -1
         self.u_law = 0.0
-        self.clock_ns = None
+        self.clock_ns = self.waiting_since_ns = None
         return self._leave()
 
     def _leave(self):

@@ -41,7 +41,7 @@ from mems_control.loop.sim_period import SimPeriod
 from mems_control.loop.watchdog import ENTERED, LEFT, Watchdog
 from mems_control.ros import fast_io
 from mems_control.ros.estimator_link import EstimatorLink
-from mems_control.ros.loop_node import ERROR, LoopNode, OK, WARN
+from mems_control.ros.loop_node import ERROR, LIVELINESS_LEASE_S, LoopNode, OK, WARN
 from mems_control.ros.runtime import main_for
 from mems_sim.models import MODELS
 
@@ -68,7 +68,8 @@ class ControllerNode(LoopNode):
 
     def configure_node(self):
         v = self.declare_params(controller_specs(self.model_name, self.method), self._apply)
-        self.watchdog = Watchdog(self.ctrl, *watchdog_settings(v))
+        self.watchdog = Watchdog(self.ctrl, *watchdog_settings(v),
+                                 dead_wall_ns=int(LIVELINESS_LEASE_S * 1e9))
         self.state_names = MODELS[self.model_name].state_names
         estimate_names = actuator_methods.ESTIMATE_NAMES if self.adaptive else (
             self.state_names + self.ctrl.estimated)     # + estimated parameters, forces
@@ -126,7 +127,7 @@ class ControllerNode(LoopNode):
         self._estimate(t_ns, x_hat)
 
     def _estimate(self, t_ns, x_hat):
-        answer, change = self.watchdog.estimate(t_ns)
+        answer, change = self.watchdog.estimate(t_ns, time.monotonic_ns())
         if answer:
             t0 = time.perf_counter()
             u = self.ctrl.compute(t_ns * 1e-9, x_hat)
@@ -145,7 +146,7 @@ class ControllerNode(LoopNode):
         self._announce(change)
 
     def on_clock(self, t_ns):
-        u, change = self.watchdog.clock(t_ns, self.period_ns)
+        u, change = self.watchdog.clock(t_ns, self.period_ns, time.monotonic_ns())
         if u is not None:
             self.last_stamp_ns = t_ns
             self._publish_cmd(self._write_cmd(t_ns, (u,)))
@@ -158,7 +159,7 @@ class ControllerNode(LoopNode):
         if not self.active:
             self.watchdog.state = state
             return
-        u, change = self.watchdog.link(state)
+        u, change = self.watchdog.link(state, time.monotonic_ns())
         if u is not None:
             self.last_stamp_ns = self.watchdog.answered_ns
             self._publish_cmd(self._write_cmd(self.last_stamp_ns, (u,)))

@@ -64,7 +64,7 @@ class EstimatorNode(LoopNode):
             self._output = lambda x_hat: self.est.estimate_vector()
         self.measured = tuple(v['measured'])
         self.pub_est = self.create_publisher(JointState, 'state_estimate', self.qos)
-        self.pub_alive = self.create_publisher(Empty, ALIVE_TOPIC, liveliness_qos())
+        self.pub_alive = self.create_publisher(Empty, ALIVE_TOPIC, liveliness_qos(offered=True))
         # CDR bytes in and out on the loop topics (fast_io): no Python message objects
         self._write_est = fast_io.writer(self.state_names)
         self.bind_publish('_publish_est', self.pub_est)

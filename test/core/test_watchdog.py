@@ -261,3 +261,44 @@ def test_late_bound_below_periods_is_periods():
     for k in (1, 2, 3, 4):
         assert wd.clock(k * TS, TS) == (None, None)
     assert wd.clock(5 * TS, TS) == (0.0, ENTERED)
+
+
+MS = 1_000_000      # wall ns
+
+
+def test_lost_link_with_a_sample_waiting_longer_than_the_lease_trips_before_periods():
+    """Wall-time deadline: LOST and the latest sample waiting > dead_wall_ns: safe at once.
+
+    At a low rate the period count would take `periods` periods; the lease takes less.
+    """
+    wd = Watchdog(PassThrough(), periods=4, late_periods=50, dead_wall_ns=8 * MS)
+    wd.link(ALIVE, 0)
+    for k in (0, 1):                             # 100 Hz in wall time: tick k at 10k ms
+        wd.clock(k * TS, TS if k else None, 10 * k * MS)
+        answered_at(wd, k, 0.5, (10 * k + 1) * MS)
+    assert wd.clock(2 * TS, TS, 20 * MS) == (None, None)   # sample 2 waits from 20 ms
+    assert wd.link(LOST, 25 * MS) == (None, None)          # 5 ms: within the lease
+    assert wd.clock(3 * TS, TS, 30 * MS) == (0.0, ENTERED)  # 10 ms > 8: dead at sample 3
+    assert wd.dead_entries == 1
+
+
+def test_a_lapse_at_a_tick_of_a_slow_loop_is_no_trip():
+    """LOST just after a tick whose estimate is on its way (wait < lease): no entry."""
+    wd = Watchdog(PassThrough(), periods=4, late_periods=50, dead_wall_ns=8 * MS)
+    wd.link(ALIVE, 0)
+    for k in range(50):                          # 100 Hz; each estimate 1 ms after its tick
+        wd.clock(k * TS, TS if k else None, 10 * k * MS)
+        if k % 5 == 2:
+            assert wd.link(LOST, (10 * k) * MS + MS // 2) == (None, None)
+        answered_at(wd, k, 0.5, (10 * k + 1) * MS)
+        if k % 5 == 2:
+            wd.link(ALIVE, (10 * k + 2) * MS)
+    assert wd.entries == 0
+
+
+def answered_at(wd, k, u, now_ns):
+    """Feed an estimate at sample k received at wall now_ns, answered with u."""
+    answer, change = wd.estimate(k * TS, now_ns)
+    if answer:
+        wd.commanded(k * TS, u)
+    return answer, change

@@ -29,14 +29,16 @@ def add_arguments(parser):
     parser.add_argument('--rates', type=float, nargs='+', default=list(REALTIME_RATES),
                         help='realtime plant rates in Hz (default 250 500 1000)')
     parser.add_argument('--seconds', type=float,
-                        help='wall seconds per realtime run (default 6; quick 1.5)')
+                        help='wall seconds per realtime run (default 6, the judged 1 kHz '
+                        'runs 10; quick 1.5)')
     parser.add_argument('--repeats', type=int, default=5,
-                        help='runs of the 1 kHz EventsExecutor configuration (default 3; the '
-                        'targets take the median run)')
+                        help='runs of the 1 kHz EventsExecutor configuration (default 5; the '
+                        'targets take the median and the worst run)')
     parser.add_argument('--no-sweep', action='store_true',
                         help="skip the sweep's cases/s (serial, process pool, Dask)")
     parser.add_argument('--soak', type=float, default=0.0, metavar='SECONDS',
-                        help='also a long 1 kHz realtime run sampling RSS (e.g. 300)')
+                        help='also a long 1 kHz realtime run sampling RSS and counting safe '
+                        'entries, ending with a kill -9 of the estimator (e.g. 600)')
     parser.add_argument('--reliable', action='store_true',
                         help='realtime runs with reliable QoS (default best effort)')
     parser.add_argument('--qos-depth', type=int, default=1,

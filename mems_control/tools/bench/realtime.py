@@ -15,6 +15,7 @@ import time
 import numpy as np
 
 import mems_control
+from mems_control.tools.bench.estimator_kill import EstimatorKill
 
 REALTIME_RATES = (250.0, 500.0, 1000.0)
 NODE_MODULES = {'plant': 'mems_control.ros.plant_node',
@@ -76,7 +77,8 @@ def _node_env(domain):
 
 def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1,
                    domain=None, sample_period=0.5, scenario='vdp_duffing', keep_series=False,
-                   node_params=None, diagnostics=False, node_prefix=None, node_env=None):
+                   node_params=None, diagnostics=False, node_prefix=None, node_env=None,
+                   kill_estimator_at=None):
     """Plant (realtime at `rate` Hz), estimator and controller as three processes.
 
     `node_prefix` {node: argv} goes before a node's command (e.g. ``ip netns exec NAME``),
@@ -86,6 +88,9 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
     tick and the sense→actuate latency; /proc gives CPU (fraction of one core over the run)
     and RSS per node, sampled every `sample_period` s (rss_first/rss_last/rss_max). With
     `diagnostics`, the last /diagnostics values of each node (rejected inputs, ...) too.
+    `kill_estimator_at` (wall s after the plant's launch, with `diagnostics`): the estimator
+    is killed with SIGKILL then (`estimator_kill`), and `estimator_kill` reports the way to
+    the safe command.
     """
     from mems_control.config.files import resolve_scenario
     from mems_control.ros.diagnostics_listener import DiagnosticsListener
@@ -130,7 +135,11 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
             stderr[name] = _Stderr(procs[name])
         limit = time.monotonic() + 60.0 + 3.0 * seconds
+        kill = None if kill_estimator_at is None or not listener else EstimatorKill(
+            listener, time.monotonic(), kill_estimator_at)
         while procs['plant'].poll() is None and time.monotonic() < limit:
+            if kill is not None:
+                kill.poll(procs)
             now = time.monotonic()
             for name, p in procs.items():
                 s = _proc_sample(p.pid)
@@ -189,18 +198,27 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
            'nodes': nodes}
     if listener:
         out['diagnostics'] = listener.latest
+    if kill is not None:
+        out['estimator_kill'] = kill.result()
     return out
 
 
 def bench_soak(seconds, rate=1000.0, executor='events', reliable=False, qos_depth=1,
-               domain=None, sample_period=1.0):
+               domain=None, sample_period=1.0, kill_estimator=False):
     """Run one long realtime run.
 
     RSS per node sampled every `sample_period` s: growth after warm-up; the nodes' last
-    /diagnostics (rejected inputs, safe-state entries, ...).
+    /diagnostics (rejected inputs, safe-state entries, ...). With `kill_estimator`, the
+    estimator is killed with SIGKILL 2 wall seconds before the plant's end (`estimator_kill`):
+    `safe_entries_alive` are the controller's entries before it.
     """
+    at = max(seconds - 2.0, 1.0) if kill_estimator else None
     res = bench_realtime(rate, seconds, executor, reliable, qos_depth, domain=domain,
-                         sample_period=sample_period, keep_series=True, diagnostics=True)
+                         sample_period=sample_period, keep_series=True, diagnostics=True,
+                         kill_estimator_at=at)
+    kill = res.get('estimator_kill')
+    res['safe_entries_alive'] = (kill or {}).get('safe_entries_before', res.get(
+        'diagnostics', {}).get('controller', {}).get('safe_entries'))
     for node in res['nodes'].values():
         series = node['rss_series_kb']
         # warm-up: imports, first solves, DDS pools (~5-10 s); growth is counted after it

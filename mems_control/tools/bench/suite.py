@@ -45,9 +45,9 @@ def run_bench(quick=False, realtime=True, rates=REALTIME_RATES, seconds=None, so
               repeats=5, sweep=True, fleet=False):
     """Run every section; return the JSON-able result (with `targets`).
 
-    The 1 kHz EventsExecutor run, the one the targets judge, is repeated `repeats` times (its
-    in-time fraction varies by a few tenths of a percent from run to run on a shared
-    machine): the targets take the median run.
+    The 1 kHz EventsExecutor run, the one the targets judge, is repeated `repeats` times of
+    10 s (its in-time fraction varies from run to run on a shared machine): the targets take
+    the median run and the worst.
     """
     log = log or (lambda msg: None)
     res = {'quick': quick, 'machine': machine_info()}
@@ -108,7 +108,8 @@ def run_bench(quick=False, realtime=True, rates=REALTIME_RATES, seconds=None, so
                                                           qos_depth, domain=domain))
     if soak:
         log(f'soak: {soak:g} s at 1 kHz ...')
-        res['soak'] = bench_soak(soak, reliable=reliable, qos_depth=qos_depth, domain=domain)
+        res['soak'] = bench_soak(soak, reliable=reliable, qos_depth=qos_depth, domain=domain,
+                                 kill_estimator=True)
     if fleet:       # --fleet: the scaling on one host ...
         from mems_control.tools.bench.fleet import bench_fleet
         res['fleet'] = bench_fleet(quick=quick, reliable=reliable, qos_depth=qos_depth,

@@ -129,7 +129,7 @@ def _realtime_lines(runs):
                                   for r in same)
                      + ' %, p99 ' + ' / '.join(_f(r['latency']['p99_us'], '.0f')
                                                for r in same)
-                     + ' us (targets: the median run)')
+                     + ' us (targets: the median run and the worst)')
     return lines
 
 
@@ -166,7 +166,8 @@ def format_table(res):
 
 
 # counters of the nodes' /diagnostics shown beside the rejected inputs in the soak table
-SOAK_COUNTS = ('safe_entries', 'clock_resets', 'predictions', 'missing_commands', 'failures',
+SOAK_COUNTS = ('safe_entries', 'safe_entries_lost', 'late_ticks', 'max_estimate_age_periods',
+               'clock_resets', 'predictions', 'missing_commands', 'failures',
                'infeasible_ticks', 'parameter_refusals')
 
 
@@ -197,4 +198,11 @@ def format_soak(s):
                      f"{v['rss_last_kb']:>8}{_f(v['rss_growth_kb'], 'd'):>8}"
                      f"{_f(v['rss_slope_kb_per_min'], '.0f'):>8}"
                      f"{d.get('rejected_inputs', '-'):>10}  {counts}")
+    kill = s.get('estimator_kill')
+    if kill:
+        lines.append(f"  every node alive: {s.get('safe_entries_alive')} safe entries; then "
+                     f"the estimator killed (SIGKILL): the first safe command heard "
+                     f"{_f(kill['kill_to_safe_command_ms'], '.1f')} ms later (wall), stamped "
+                     f"{_f(kill['safe_command_stamp_s'], '.3f')} (last command before "
+                     f"{_f(kill['last_command_before_kill_s'], '.3f')})")
     return '\n'.join(lines)

@@ -75,7 +75,7 @@ def realtime_targets(runs):
     return {'realtime_1khz_in_time_median': {'value': mid['in_time_fraction'], 'target': t_med,
                                              'met': (mid['in_time_fraction'] or 0) >= t_med},
             'realtime_1khz_in_time_worst': {'value': worst, 'target': t_worst,
-                                            'met': worst >= t_worst, 'runs': len(same)},
+                                            'met': worst >= t_worst},
             'realtime_1khz_p99_us': {'value': p99, 'target': t_p99,
                                      'met': p99 is not None and p99 <= t_p99}}
 
