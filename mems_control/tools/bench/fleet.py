@@ -162,6 +162,10 @@ def summarize(devices, rate, seconds, layout, stagger, stats, processes):
     in_time = [s['in_time_fraction'] or 0.0 for s in stats]
     p99 = [s['latency']['p99_us'] for s in stats]
     cpu = sum(p['cpu_fraction'] or 0.0 for p in processes.values())
+    # CPU time a device's tick costs, per process and in all: N·rate·cost is the load, and a
+    # process (one executor thread) saturates when its N·rate·cost nears one core
+    for proc in processes.values():
+        proc['cpu_us_per_tick'] = (proc['cpu_fraction'] or 0.0) * 1e6 / (devices * rate)
     return {'devices': devices, 'rate_hz': float(rate), 'seconds': seconds, 'layout': layout,
             'stagger': stagger, 'processes': processes,
             'in_time_min': min(in_time), 'in_time_median': float(np.median(in_time)),
@@ -170,6 +174,7 @@ def summarize(devices, rate, seconds, layout, stagger, stats, processes):
             'achieved_rate_hz_min': min(s['achieved_rate_hz'] or 0.0 for s in stats),
             'ticks': sum(s['ticks'] for s in stats),
             'cpu_fraction_total': cpu, 'cpu_fraction_per_device': cpu / devices,
+            'cpu_us_per_device_tick': cpu * 1e6 / (devices * rate),
             'rss_kb_per_process_max': max(p['rss_max_kb'] for p in processes.values()),
             'rss_kb_total': sum(p['rss_max_kb'] for p in processes.values())}
 
@@ -204,7 +209,7 @@ def fleet_lines(points):
              'device: min / median, max / median; CPU: % of one core)',
              f"{'N':>3}{'rate':>6}  {'layout':<14}{'in time min/med %':>19}"
              f"{'p99 us max/med':>16}{'CPU % total':>12}{'per device':>11}"
-             f"{'RSS MB/process':>16}{'procs':>6}"]
+             f"{'us/tick':>8}{'RSS MB/process':>16}{'procs':>6}"]
     for p in points:
         label = ('per role' if p['layout'] == 'role' else 'per node') + (
             '' if p['stagger'] else ', at once')
@@ -217,5 +222,6 @@ def fleet_lines(points):
             f"{100 * p['in_time_min']:>10.1f} /{100 * p['in_time_median']:>6.1f}"
             f"{p['p99_us_max']:>9.0f} /{p['p99_us_median']:>5.0f}"
             f"{100 * p['cpu_fraction_total']:>12.0f}{100 * p['cpu_fraction_per_device']:>11.1f}"
+            f"{p['cpu_us_per_device_tick']:>8.0f}"
             f"{p['rss_kb_per_process_max'] / 1024:>16.0f}{len(p['processes']):>6}")
     return lines
