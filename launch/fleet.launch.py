@@ -2,7 +2,7 @@
 
     ros2 launch mems_control fleet.launch.py devices:=4 [device:=vdp_duffing]
         [params_file:=FILE] [mode:=lockstep|realtime] [duration:=T] [seed:=BASE]
-        [record:=true bag:=DIR] [prefix:=dev]
+        [record:=true bag:=DIR] [prefix:=dev] [process_per:=node|role]
 
 Device i (1 … N) runs in namespace /<prefix>i (/dev1, /dev2, …) with the one parameter file
 (its node sections applied in any namespace) and the plant seed BASE + i − 1 (BASE: the
@@ -10,13 +10,22 @@ file's plant seed unless `seed` is given), so /dev1 runs exactly as a single dev
 file. Each device has its own clock (`/devI/clock`) and, with `record:=true`, its own bag
 DIR/devI (DIR default mems_fleet_<date>-<time>). The launch ends when every plant has ended
 (the other arguments as in device.launch.py).
+
+`process_per:=node` (the default) starts each node in its own process (3N, or 4N with the
+recorders); `process_per:=role` starts one `mems_fleet` process per role, hosting that role's
+node of every device on one executor (the plants, the estimators, the controllers, the
+recorders: 3 or 4 processes), the plants' process once the others have built all their nodes.
+The devices, their parameters, seeds, clocks and bags are the same either way (docs/fleet.md).
 """
 import importlib.util
 import os
+import sys
 import time
 
 from launch import LaunchDescription
-from launch.actions import OpaqueFunction
+from launch.actions import OpaqueFunction, RegisterEventHandler, TimerAction
+from launch.event_handlers import OnProcessIO
+from launch_ros.actions import Node
 
 
 def _device_module():
@@ -33,7 +42,11 @@ ARGUMENTS = device.COMMON_ARGUMENTS + (
     ('prefix', 'dev', 'Namespace prefix of the devices.'),
     ('seed', '', "Base seed: device i gets seed + i - 1 ('' : the file's plant seed)."),
     ('bag', '', 'Folder of the bags DIR/<prefix>i (default mems_fleet_<date>-<time>).'),
+    ('process_per', 'node', 'node: a process per node | role: one mems_fleet process per '
+     'role for all devices.'),
 )
+FLEET = ('mems_fleet', 'mems_control.ros.fleet')     # console script, module
+FLEET_READY = b'fleet ready: '      # what a mems_fleet process logs once its nodes exist
 
 
 def launch_fleet(context):
@@ -50,6 +63,8 @@ def launch_fleet(context):
     base = device.number(context, 'seed', int)
     base = device.file_seed(source) if base is None else base
     root = device.argument(context, 'bag') or time.strftime('mems_fleet_%Y_%m_%d-%H_%M_%S')
+    if device.choice(context, 'process_per', ('node', 'role')) == 'role':
+        return fleet_per_role(context, kind, path, count, prefix, base, root)
     plants, others, nodes = [], [], []
     for i in range(1, count + 1):
         ns = f'{prefix}{i}'
@@ -61,6 +76,50 @@ def launch_fleet(context):
     return (device.end_handlers(context, plants, nodes)
             + device.plant_after_the_others(context, plants, others)
             + [n for group in others for n in group])
+
+
+def fleet_process(kind, role, options, parameters):
+    """Return the mems_fleet process of `role` (the options after --role ROLE)."""
+    how = ({'package': device.PACKAGE, 'executable': FLEET[0], 'arguments': []}
+           if kind == 'ament' else {'executable': sys.executable, 'arguments': ['-m', FLEET[1]]})
+    how['arguments'] += ['--role', role, *options]
+    return Node(parameters=parameters, exec_name=f'fleet.{role}', output='screen', **how)
+
+
+def fleet_per_role(context, kind, path, count, prefix, base, root):
+    """One process per role; the plants' process starts once the others logged FLEET_READY."""
+    record = device.flag(context, 'record')
+    plant = device.plant_overrides(context, None)
+    if record:
+        plant['wait_for_recorder'] = 'recorder'
+    timing = [{'diagnostics_clock': 'wall'}] if plant.get('mode') == 'realtime' else []
+    devices = ['--devices', str(count), '--prefix', prefix]
+    others = [fleet_process(kind, role, devices, [path, *timing])
+              for role in ('estimator', 'controller')]
+    if record:
+        others.append(fleet_process(kind, 'recorder', devices + ['--bag', os.path.abspath(root)],
+                                    [path]))
+    plants = fleet_process(kind, 'plant', devices + ['--seed', str(base)], [path, plant, *timing])
+    waiting, started = {id(n) for n in others}, []
+
+    def start():
+        if started:
+            return []
+        started.append(True)
+        return [plants]
+
+    def on_output(event):
+        if id(event.action) in waiting and FLEET_READY in event.text:
+            waiting.discard(id(event.action))
+            if not waiting:
+                return start()
+        return None
+    timeout = device.number(context, 'plant_start_timeout', float) or 0.0
+    return (device.end_handlers(context, [plants], others + [plants])
+            + [RegisterEventHandler(OnProcessIO(on_stdout=on_output, on_stderr=on_output)),
+               TimerAction(period=timeout, actions=[OpaqueFunction(
+                   function=lambda _context: start())])]
+            + others)
 
 
 def generate_launch_description():
