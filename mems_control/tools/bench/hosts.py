@@ -23,6 +23,8 @@ from mems_control.tools.bench.realtime import NODE_MODULES, _node_env, bench_rea
 
 HOST_OF = {'plant': 'a', 'estimator': 'b', 'controller': 'b', 'recorder': 'b'}
 MODULES = {**NODE_MODULES, 'recorder': 'mems_control.ros.recorder_node'}
+WAIT = 5.0      # wall seconds the estimator waits for a measurement or a command (lockstep)
+COUNTERS = ('predictions', 'missing_commands', 'command_misses', 'rejected_inputs')
 STALL = 'no command for sample'       # the plant's lockstep timeout line
 SAMPLE_0 = 'no command for sample t=0.0000 '
 TRAJECTORY = ('t', 'x', 'x_hat', 'x_d', 'u', 'meas_ns', 'y')
@@ -59,6 +61,8 @@ def lockstep_argv(node, params_file, out, duration, seed):
     if node == 'recorder':
         return argv + ['-p', f'output:={out}']
     argv += ['--params-file', params_file]
+    if node == 'estimator':      # lockstep: a late message is waited for, never taken as lost
+        argv += ['-p', f'loss_wait:={WAIT}', '-p', f'command_wait:={WAIT}']
     if node == 'plant':
         argv += ['-p', 'mode:=lockstep', '-p', f'duration:={duration}', '-p', f'seed:={seed}',
                  '-p', 'lockstep_timeout:=10.0', '-p', 'wait_for_recorder:=recorder',
@@ -142,6 +146,9 @@ def trajectory(bag):
                 .popitem()[1]]
     span = (received[-1] - received[0]) * 1e-9 if len(received) > 1 else 0.0
     out['steps_per_s'] = (len(received) - 1) / span if span > 0 else None
+    out['counters'] = {}            # the nodes' last /diagnostics: what a late message did
+    for d in run.diagnostics:
+        out['counters'][d.name] = {k: d.values[k] for k in COUNTERS if k in d.values}
     return out
 
 
@@ -169,9 +176,9 @@ def lockstep_across(duration, seed, domain, discovery='subnet', folder=None):
     differ = identical(a, b)
     ticks = int(len(a['t']))
     out.update({'one_host': {'attempts': one['attempts'], 'ticks': ticks,
-                             'steps_per_s': a['steps_per_s']},
+                             'steps_per_s': a['steps_per_s'], 'counters': a['counters']},
                 'across': {'attempts': across['attempts'], 'ticks': int(len(b['t'])),
-                           'steps_per_s': b['steps_per_s']},
+                           'steps_per_s': b['steps_per_s'], 'counters': b['counters']},
                 'differ': differ, 'equal': not differ and ticks > 0, 'ticks': ticks,
                 'folder': folder, 'discovery': discovery})
     return out
