@@ -41,3 +41,6 @@ def test_hosts_targets():
     out = hosts_targets(res)
     assert not out['hosts_realtime_500hz_in_time']['met']
     assert not out['hosts_lockstep_equal']['met']
+    out = hosts_targets({'error': 'lockstep run failed'})     # a failed run: loudly not met
+    assert set(out) == {'hosts_realtime_500hz_in_time', 'hosts_lockstep_equal'}
+    assert not any(v['met'] for v in out.values())

@@ -188,7 +188,8 @@ def bench_hosts(rate=500.0, seconds=6.0, lockstep_duration=2.0, seed=7, domain=N
                 discovery='subnet', log=None, executor='events', reliable=False, qos_depth=1):
     """Measure the realtime loop at `rate` Hz and compare the lockstep loop across two hosts.
 
-    Returns {'skipped': reason} where namespaces cannot be made (not root, no `ip netns`).
+    Returns {'skipped': reason} where namespaces cannot be made (not root, no `ip netns`),
+    {'error': message} for a run that failed (the targets are then not met).
     """
     log = log or (lambda msg: None)
     ok, reason = netns.available()
@@ -197,12 +198,17 @@ def bench_hosts(rate=500.0, seconds=6.0, lockstep_duration=2.0, seed=7, domain=N
     domain = 150 + os.getpid() % 50 if domain is None else int(domain)
     log(f'across two hosts (network namespaces): realtime {rate:g} Hz, and on one host '
         'beside it ...')
-    res = {'realtime_one_host': bench_realtime(rate, seconds, executor, reliable, qos_depth,
-                                               domain=domain),
-           'realtime': realtime_across(rate, seconds, discovery, domain, executor=executor,
-                                       reliable=reliable, qos_depth=qos_depth)}
-    log('across two hosts: lockstep, against the same loop on one host ...')
-    res['lockstep'] = lockstep_across(lockstep_duration, seed, domain, discovery)
+    try:
+        res = {'realtime_one_host': bench_realtime(rate, seconds, executor, reliable,
+                                                   qos_depth, domain=domain),
+               'realtime': realtime_across(rate, seconds, discovery, domain,
+                                           executor=executor, reliable=reliable,
+                                           qos_depth=qos_depth)}
+        log('across two hosts: lockstep, against the same loop on one host ...')
+        res['lockstep'] = lockstep_across(lockstep_duration, seed, domain, discovery)
+    except (RuntimeError, netns.NetnsError, OSError) as exc:
+        log(f'across two hosts: FAILED: {exc}')
+        return {'error': str(exc)}
     return res
 
 
@@ -210,6 +216,8 @@ def format_hosts(res):
     """Return the across-hosts lines of the bench's table."""
     if 'skipped' in res:
         return f'across two hosts: skipped ({res["skipped"]})'
+    if 'error' in res:
+        return f'across two hosts: FAILED: {res["error"][:2000]}'
     r, ls = res['realtime'], res['lockstep']
     lines = [f'across two hosts (network namespaces, veth, UDPv4, discovery '
              f'{r["hosts"]["discovery"]}; plant | estimator + controller)',

@@ -115,6 +115,10 @@ def hosts_targets(hosts):
     """Return the across-hosts targets: 500 Hz in time; lockstep as on one host, bit for bit."""
     if not hosts or 'skipped' in hosts:
         return {}
+    if 'error' in hosts:
+        return {name: {'value': None, 'target': target, 'met': False} for name, target in (
+            ('hosts_realtime_500hz_in_time', TARGETS['hosts_realtime_500hz_in_time']),
+            ('hosts_lockstep_equal', 'bit-identical'))}
     it = hosts['realtime']['in_time_fraction']
     t_it = TARGETS['hosts_realtime_500hz_in_time']
     return {'hosts_realtime_500hz_in_time': {'value': it, 'target': t_it,
