@@ -9,7 +9,8 @@ device whose loop ran while the others were still being built would count their 
 as late ticks); each point has its own namespaces (/p3_dev1 ...), so that no plant takes the
 endpoints of an earlier point, which DDS remembers until their lease ends, for its loop. Two
 comparison rows: the same fleet with its plants started at once
-(`--no-stagger`), and one process per node (3N processes).
+(`--no-stagger`), and one process per node (3N processes: one device, the usual three node
+processes, and four devices).
 """
 import json
 import os
@@ -181,14 +182,17 @@ def summarize(devices, rate, seconds, layout, stagger, stats, processes):
 
 def bench_fleet(quick=False, seconds=None, reliable=False, qos_depth=1, domain=None, log=None,
                 sizes=FLEET_SIZES, rates=FLEET_RATES):
-    """Run the scaling curve (every size at every rate) and the two comparison rows."""
+    """Run the scaling curve (every size at every rate) and the comparison rows."""
     log = log or (lambda msg: None)
     secs = seconds or (1.5 if quick else 4.0)
     plan = [(n, r, 'role', True) for r in rates for n in sizes]
     if quick:
         plan = [(n, rates[0], 'role', True) for n in sizes[:2]]
     else:
-        plan += [(8, 250.0, 'role', False), (4, 250.0, 'node', True)]
+        # the baselines, side by side: the same 8 x 250 Hz fleet with its plants started at
+        # once, and one process per node (the single device as three node processes: the
+        # other rows' reference on the machine as it is now; 4 devices: 12 processes)
+        plan += [(8, 250.0, 'role', False), (1, 250.0, 'node', True), (4, 250.0, 'node', True)]
     out = []
     for n, rate, layout, stagger in plan:
         log(f'fleet: {n} devices at {rate:g} Hz, one process per '
