@@ -270,10 +270,10 @@ def test_closed_loop_on_both_paths_agrees_with_the_same_counters():
     assert counters[0] == counters[1]
     fast, ref = outs
     assert len(fast['t']) == len(ref['t']) == 4000
-    for key in ('x', 'x_hat', 'u'):
+    # x_d too: the setpoint is that of the estimated model (the estimate's parameters)
+    for key in ('x', 'x_hat', 'u', 'x_d'):
         err = np.max(np.abs(fast[key] - ref[key])) / np.max(np.abs(ref[key]))
         assert err <= 1e-12, (key, err)
-    assert np.array_equal(fast['x_d'], ref['x_d'])
     names = ('x1', 'x2', 'x3', 'x4')
     mf, mr = (run_metrics(names, o['t'], o['x'], o['x_hat'], o['x_d'], o['u']) for o in outs)
     for group in ('rms_tracking_error', 'rms_estimation_error'):

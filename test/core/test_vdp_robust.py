@@ -16,12 +16,14 @@ from mems_control.loop.metrics import run_metrics
 from mems_control.numerics.controllers.hinf import HInfController
 from mems_control.numerics.estimators.augmented import (
     AugmentedModel, model_of_estimate)
+from mems_control.numerics.estimators.ekf import FilterpyEKF
 from mems_control.numerics.estimators.hinf_kf import HInfinityKalmanFilter
 from mems_control.numerics.setpoints import FlatSetpoint, Reference
 from mems_control.tools.session import prepare_params
 from mems_sim.integrate import rk4_integrate
 from mems_sim.models import make_model
 from mems_sim.models.vdp_duffing import PARAMETER_NAMES
+from mems_sim.simulator import PlantSimulator
 
 ALL = ('gamma1', 'gamma2', 'Omega', 'k', 'delta')
 NOMINAL = {'gamma1': 0.5, 'gamma2': 0.3, 'Omega': 1.1, 'k': 0.8, 'delta': 0.8}
@@ -94,6 +96,28 @@ def test_filter_with_frozen_extra_states_is_the_hinf_kf():
         t += 0.01
     assert worst <= 1e-12, worst
     np.testing.assert_allclose(joint.x[4:], aug.initial_extra(), rtol=0, atol=1e-12)
+
+
+def test_joint_filter_at_theta0_matches_filterpy_ekf():
+    """θ = 0 on z = (x, θ): the H∞ KF and filterpy's EKF agree (≤ 1e-8 over 300 ticks).
+
+    The plant has Ω × 1.2, so the parameter states move.
+    """
+    truth = make_model('vdp_duffing', {'Omega': 1.32})
+    aug = AugmentedModel(make_model('vdp_duffing', {}), PARAMETER_NAMES)
+    sim = PlantSimulator(truth, (1, 0, 0.5, 0), 0.01, 10, ('x1', 'x3'), 0.01, 0.01, seed=5)
+    kw = dict(Q=np.diag([1e-8] * 4 + [1e-6] * 5), R=1e-4, P0=np.diag([1.0] * 4 + [1e-2] * 5),
+              x0=np.concatenate([np.zeros(4), aug.initial_extra()]))
+    a = HInfinityKalmanFilter(aug, ('x1', 'x3'), 0.01, theta=0.0, **kw)
+    b = FilterpyEKF(aug, ('x1', 'x3'), 0.01, **kw)
+    u_prev = 0.0
+    for _ in range(300):
+        t, y = sim.t, sim.measure()
+        xa, xb = a.step(t, y, u_prev), b.step(t, y, u_prev)
+        assert np.max(np.abs(xa - xb)) <= 1e-8
+        u_prev = 2.0 * np.sin(0.7 * t)
+        sim.step(u_prev)
+    assert np.max(np.abs(a.x[4:] - aug.initial_extra())) > 1e-3     # θ̂ moved
 
 
 def test_controller_with_the_nominal_estimate_is_the_nominal_controller():
@@ -210,4 +234,11 @@ def test_bad_estimated_names_are_refused(value):
     over = [f'{node}.estimated={value}' for node in ('estimator', 'controller')]
     params = prepare_params('vdp_duffing', duration=1.0, overrides=over)
     with pytest.raises(ConfigError, match='estimated'):
+        loop_objects(params)
+
+
+def test_controller_names_the_estimator_does_not_estimate_are_refused():
+    over = ['estimator.estimated=Omega2', 'controller.estimated=Omega2, k']
+    params = prepare_params('vdp_duffing', duration=1.0, overrides=over)
+    with pytest.raises(ConfigError, match=r"estimated \['k'\]"):
         loop_objects(params)
