@@ -9,6 +9,7 @@ interfaces are checked unchanged afterwards.
 import json
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -118,8 +119,10 @@ def test_a_one_second_link_drop_goes_safe_and_recovers(untouched_machine, node_e
         pair.link(True)
         t_up = time.time()
         assert node_processes['plant'].wait(WAIT) == 0, node_processes.describe()
+        for name in ('estimator', 'controller'):        # both at once, then wait for each
+            node_processes[name].send_signal(signal.SIGTERM)
         for name in ('estimator', 'controller'):
-            assert node_processes[name].stop() == 0, node_processes.describe()
+            assert node_processes[name].wait(WAIT) == 0, node_processes.describe()
     logs = {n: _log_events(node_processes[n].stderr()) for n in NODE_MODULES}
     summary = json.loads(stats.read_text())
     assert summary['ticks'] == TICKS, summary           # the run went on to its end
