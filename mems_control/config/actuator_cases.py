@@ -2,7 +2,7 @@
 
 `DEFAULTS` is the `microactuator` scenario resolved as its nodes declare it (the schema's
 defaults of `config.actuator_methods` and `config.plant`, with the scenario's choices: noise
-and seed), grouped for the grid ζ ∈ {0.1, 1, 3} × r_e ∈ {1, 3}:
+and seed), grouped for the grid ζ, r_e ∈ {0.1, 0.3, 1, 2, 3}:
 
 * `sim`        — plant simulator settings (not seen by observer/controller);
 * `staircase`  — levels, step time, smoothing-filter bandwidth ω and start y0, shared by the
@@ -11,7 +11,8 @@ and seed), grouped for the grid ζ ∈ {0.1, 1, 3} × r_e ∈ {1, 3}:
 * `observer`   — FlatnessObserver options (nominal ζ̂ for reporting q̂);
 * `controller` — AdaptiveFuzzyController keyword arguments.
 
-`RE_SMALL_CONFIG` holds the documented overrides for r_e = 0.1 (config/microactuator_re01.yaml)
+`CHAPTER` is the chapter's form (config/microactuator_chapter.yaml) and `RE_SMALL_CONFIG`
+its documented overrides for r_e = 0.1 (config/microactuator_re01.yaml; the default needs none)
 and `SCENARIOS` the staircases of the chapter's five simulation tests (section 6.2.7 shows five
 tracking tests without giving the setpoints; config/microactuator_test*.yaml): below and past
 the pull-in point x = 1/3, descending, and close to contact (0.9).
@@ -33,12 +34,12 @@ from mems_sim.simulator import PlantSimulator
 
 SCENARIO = 'microactuator'
 
-# r_e = 0.1: the true input gain g = (4/(9 r_e)) q ≈ 4.4 q ≈ 3.4–6.4 on the staircase is ~10×
-# the default ĝ0 = 0.35, so the loop gain g/ĝ ≈ 10–18 is far past the fast-oscillation limit
-# (linearized eigenvalues up to +9). The linearized loop is stable over ζ ∈ {0.1, 1, 3},
-# x_eq ∈ [0.05, 0.9] for ĝ ∈ [2.9, 4.7] (slowest eigenvalue −0.12 at ĝ = 3): ĝ0 = 3. Nothing
-# else changes. With the default ĝ0 the loop does not reach contact but chatters at u_max
-# (steady RMS 0.5–2.5e-2 on 12-unit steps).
+# r_e = 0.1 under CHAPTER: the true input gain g = (4/(9 r_e)) q ≈ 4.4 q ≈ 3.4–6.4 on the
+# staircase is ~10× the chapter's ĝ0 = 0.35, so the loop gain g/ĝ ≈ 10–18 is far past the
+# fast-oscillation limit (linearized eigenvalues up to +9). The linearized loop is stable over
+# ζ ∈ {0.1, 1, 3}, x_eq ∈ [0.05, 0.9] for ĝ ∈ [2.9, 4.7] (slowest eigenvalue −0.12 at ĝ = 3):
+# ĝ0 = 3. Nothing else changes. With the chapter's ĝ0 the loop does not reach contact but
+# chatters at u_max (steady RMS 0.5–2.5e-2 on 12-unit steps).
 RE_SMALL_CONFIG = {'controller': {'theta_g0': 3.0}}
 
 SCENARIOS = {
@@ -68,6 +69,8 @@ def scenario_config(params):
 
 
 DEFAULTS = scenario_config(load_scenario(SCENARIO))
+# the chapter's form (config/microactuator_chapter.yaml), the comparison of the default
+CHAPTER = scenario_config(load_scenario('microactuator_chapter'))
 
 
 def merged_config(overrides=None, base=None):
@@ -113,13 +116,14 @@ def build_case(zeta, r_e, cfg):
     return sim, obs, ctl
 
 
-def run_case(zeta, r_e, levels=None, step_time=None, overrides=None, duration=None):
+def run_case(zeta, r_e, levels=None, step_time=None, overrides=None, duration=None, base=None):
     """Run one (ζ, r_e) case over a staircase; return the metrics of `run_staircase`.
 
-    `levels`/`step_time` default to DEFAULTS['staircase']; `overrides` is a nested dict as in
-    `merged_config`; `duration` defaults to len(levels)·step_time.
+    `levels`/`step_time` default to the configuration's staircase; `overrides` is a nested
+    dict as in `merged_config` over `base` (DEFAULTS, or e.g. CHAPTER); `duration` defaults
+    to len(levels)·step_time.
     """
-    cfg = merged_config(overrides)
+    cfg = merged_config(overrides, base)
     if levels is not None:
         cfg['staircase']['levels'] = list(levels)
     if step_time is not None:

@@ -38,13 +38,13 @@ def shared_specs():
         Param('staircase.levels', [0.2, 0.5, 0.7], 'Deflection setpoints, one per step.',
               'float_list', lo=0.0, hi=0.99),
         Param('staircase.step_time', 30.0, 'Time each level is held.', lo=0.0, lo_open=True),
-        Param('staircase.bandwidth', 1.0, 'Bandwidth ω of the third-order filter ω³/(s+ω)³ '
+        Param('staircase.bandwidth', 0.5, 'Bandwidth ω of the third-order filter ω³/(s+ω)³ '
               'that smooths the staircase into y_d.', lo=0.0, lo_open=True),
         Param('staircase.y0', 0.0, 'Initial state of the smoothing filter.', lo=0.0, hi=0.99,
               read_only=True),
-        Param('K_poles', [-4.0] * 3, 'Poles of A − BKᵀ (3, negative).', 'float_list',
+        Param('K_poles', [-3.0] * 3, 'Poles of A − BKᵀ (3, negative).', 'float_list',
               read_only=True),
-        Param('Ko_poles', [-10.0] * 3, 'Poles of A − K_oCᵀ (3, negative).', 'float_list',
+        Param('Ko_poles', [-50.0] * 3, 'Poles of A − K_oCᵀ (3, negative).', 'float_list',
               read_only=True),
     ]
 
@@ -93,7 +93,8 @@ def update_observer(obs, v):
 # -- controller ---------------------------------------------------------------------------
 _TUNABLE = ('r', 'rho', 'Q1', 'Q2', 'gamma_f', 'gamma_g', 'm_theta_f', 'm_theta_g', 'g_min',
             'u_max', 'contact_guard', 'use_ub', 'literal_signs', 'freeze_on_saturation',
-            'max_adapt_dt', 'slew_rate')     # slew_rate: the controller node's guard_params
+            'max_adapt_dt', 'slew_rate', 'gamma_t', 'normalized_laws',
+            'static_feedforward')     # slew_rate: the controller node's guard_params
 
 
 def controller_specs():
@@ -109,10 +110,10 @@ def controller_specs():
               read_only=True),
         Param('fuzzy_spreads', [0.3, 0.4, 0.4], 'Gaussian spreads per flat variable.',
               'float_list', read_only=True),
-        Param('gamma_f', 2000.0, 'Adaptation gain of θ_f (6.66).', lo=0.0),
-        Param('gamma_g', 200.0, 'Adaptation gain of θ_g (6.67).', lo=0.0),
+        Param('gamma_f', 318.0, 'Adaptation gain of θ_f (6.66).', lo=0.0),
+        Param('gamma_g', 0.0, 'Adaptation gain of θ_g (6.67).', lo=0.0),
         Param('theta_f0', 0.0, 'Initial weights of f̂.', read_only=True),
-        Param('theta_g0', 0.35, 'Initial weights of ĝ.', lo=0.0, lo_open=True,
+        Param('theta_g0', 1.05, 'Initial weights of ĝ.', lo=0.0, lo_open=True,
               read_only=True),
         Param('m_theta_f', 50.0, 'Projection bound ‖θ_f‖ ≤ m.', lo=0.0, lo_open=True),
         Param('m_theta_g', 50.0, 'Projection bound ‖θ_g‖ ≤ m.', lo=0.0, lo_open=True),
@@ -125,6 +126,12 @@ def controller_specs():
         Param('freeze_on_saturation', True, 'Freeze adaptation while u saturates.', 'bool'),
         Param('max_adapt_dt', 0.1, 'Longest interval one adaptation step covers.', lo=0.0,
               lo_open=True),
+        Param('gamma_t', 4.0, 'Gain of the tracking error y − y_d in the f-law (integral '
+              'action; 0: the chapter).', lo=0.0),
+        Param('static_feedforward', True, 'Add the static voltage u_s(y_d) of the normalized '
+              'model (independent of ζ, r_e) to the command.', 'bool'),
+        Param('normalized_laws', True, 'Divide the laws by ‖φ‖² (ḟ̂ = γ_f w ẽ1 + γ_t e_y).',
+              'bool'),
     ]
 
 

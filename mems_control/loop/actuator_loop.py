@@ -78,7 +78,9 @@ def linearized_closed_loop(zeta, r_e, x_eq, g_hat, cfg):
     plant state δz (3), observer ẑ − z_d (3), f̂ (1); z_d constant. The plant is
     δy‴ = a·δz + g0 δu with a = ∂f/∂z + u0 ∂g/∂z of (6.26)–(6.27) at (x_eq, 0, 0) and the
     static voltage u0; the controller u = (1/ĝ)(−f̂ − Kᵀê − (1/r)|p_1n| ẽ1) and
-    f̂' = γ_f |p_1n| ‖φ(x_eq, 0, 0)‖² ẽ1 (the f-law projected on the local φ); `cfg` is a
+    f̂' = γ_f |p_1n| ‖φ‖² ẽ1 + γ_t ‖φ‖² e_y, φ = φ(x_eq, 0, 0) (the f-law projected on the
+    local φ; ‖φ‖² → 1 with `normalized_laws`; the static feed-forward is constant there and
+    drops out); `cfg` is a
     configuration as `config.actuator_cases.DEFAULTS`.
     """
     c = cfg['controller']
@@ -87,7 +89,9 @@ def linearized_closed_loop(zeta, r_e, x_eq, g_hat, cfg):
     P2, _, _ = _solve_p2(K_o, weight_matrix('Q2', c['Q2'], 3), c['r'], c['rho'])
     w = abs(P2[0, 2])
     phi = TSFuzzyBasis(c['centers'], c['spreads'])(np.array([x_eq, 0.0, 0.0]))
-    k_i = c['gamma_f'] * w * float(phi @ phi)
+    spread = 1.0 if c.get('normalized_laws') else float(phi @ phi)
+    k_i = c['gamma_f'] * w * spread
+    k_t = c.get('gamma_t', 0.0) * spread
     s = x_eq
     u0 = Microactuator.static_voltage(x_eq)
     df = np.array([-(2.0 / r_e) * ((1.0 - x_eq) - s),
@@ -108,5 +112,5 @@ def linearized_closed_loop(zeta, r_e, x_eq, g_hat, cfg):
     M[2, :] += g0 * ucoef
     M[3:6, 3:6] = A_CHAIN - np.outer(B_CHAIN, K) - np.outer(K_o, C_CHAIN)
     M[3:6, 0] += K_o
-    M[6, 0], M[6, 3] = k_i, -k_i
+    M[6, 0], M[6, 3] = k_i + k_t, -k_i
     return np.linalg.eigvals(M)

@@ -23,8 +23,11 @@ def staircase_of(controller):
     times, levels = getattr(sched, 'times', None), getattr(sched, 'levels', None)
     if times is None or levels is None or len(levels) < 2:
         return None
-    return {'times': [float(v) for v in times], 'levels': [float(v) for v in levels],
+    spec = {'times': [float(v) for v in times], 'levels': [float(v) for v in levels],
             'end': float(sched.end_time), 'y0': float(getattr(ref, 'y0', 0.0))}
+    if getattr(controller, 'command_range', None) is not None:
+        spec['command_range'] = [float(v) for v in controller.command_range]
+    return spec
 
 
 def staircase_from_values(values):
@@ -80,14 +83,43 @@ def steady_limit_ticks(u, t, u_max):
     return int(np.count_nonzero(u >= u_max * (1.0 - 1e-9)))
 
 
+def staircase_summary(t, x, x_hat, u, names, steps, staircase):
+    """Return the worst figures of a staircase run (the 'staircase' entry of metrics.json).
+
+    `steps` is `step_metrics`' list. The steady window is the union of the second halves of
+    the steps: `worst_steady_rms` and `worst_overshoot` (the largest over the steps),
+    `steady_estimation_rms` (RMS of x − x̂ per state over that window), and with the
+    spec's `command_range` [lo, hi] `steady_limit_fraction`: the share of its ticks with the
+    command at a limit (u ≤ lo or u ≥ hi, 1e-9 relative).
+    """
+    t = np.asarray(t, dtype=float)
+    ends = list(staircase['times'][1:]) + [staircase['end']]
+    steady = np.zeros(t.shape, dtype=bool)
+    for t0, t1 in zip(staircase['times'], ends):
+        steady |= (t >= t0 + 0.5 * (t1 - t0) - 1e-9) & (t < t1 - 1e-9)
+    rms = [s['steady_rms'] for s in steps if np.isfinite(s['steady_rms'])]
+    err = (np.asarray(x, dtype=float) - np.asarray(x_hat, dtype=float))[steady]
+    out = {'worst_steady_rms': max(rms) if rms else float('nan'),
+           'worst_overshoot': max((s['overshoot'] for s in steps), default=0.0),
+           'steady_estimation_rms': {nm: float(np.sqrt(np.mean(err[:, i] ** 2)))
+                                     if err.size else float('nan')
+                                     for i, nm in enumerate(names)}}
+    if staircase.get('command_range') is not None:
+        lo, hi = staircase['command_range']
+        us = np.asarray(u, dtype=float)[steady]
+        at = (us <= lo + 1e-9 * abs(hi - lo)) | (us >= hi - 1e-9 * abs(hi - lo))
+        out['steady_limit_fraction'] = float(np.mean(at)) if us.size else float('nan')
+    return out
+
+
 def run_metrics(names, t, x, x_hat, x_d, u, infeasible_ticks=0, rejected_inputs=0,
                 contact=False, extra=None, measured=None, staircase=None, u_max=None):
     """metrics.json content for one run; arrays are ticks × n (u: ticks).
 
     `measured`: the measured state names (listed as 'measured'); `staircase`: a spec as
     `staircase_of` returns, which adds 'steps' (`step_metrics` of the first state against
-    its setpoint); `u_max`: the command's limit, which adds 'steady_limit_ticks'
-    (`steady_limit_ticks`).
+    its setpoint) and 'staircase' (`staircase_summary`); `u_max`: the command's limit, which
+    adds 'steady_limit_ticks' (`steady_limit_ticks`).
     """
     if len(t) == 0:
         raise ValueError('no ticks recorded: nothing to compute metrics from')
@@ -112,6 +144,7 @@ def run_metrics(names, t, x, x_hat, x_d, u, infeasible_ticks=0, rejected_inputs=
         out['steady_limit_ticks'] = steady_limit_ticks(u, t, float(u_max))
     if staircase:
         out['steps'] = step_metrics(t, np.asarray(x)[:, 0], np.asarray(x_d)[:, 0], staircase)
+        out['staircase'] = staircase_summary(t, x, x_hat, u, names, out['steps'], staircase)
     if extra:
         out.update(extra)
     return out

@@ -2,9 +2,10 @@
 
 Unit tests of the numerical core (fuzzy basis, projection, P1/P2, observer convergence,
 reference filter, bad inputs) and short closed-loop runs of the acceptance grid
-ζ ∈ {0.1, 1, 3} × r_e ∈ {1, 3} with the unchanged DEFAULTS, plus r_e = 0.1 with its documented
-configuration. The short runs are computed once, two processes in parallel (module fixture);
-the full-length grid (3 × 30 time units) is `scripts/actuator_grid.py`.
+ζ ∈ {0.1, 1, 3} × r_e ∈ {1, 3} with the chapter's form (CHAPTER, its gains unchanged), plus
+r_e = 0.1 with its documented configuration (the default's whole range: test_actuator_robust).
+The short runs are computed once, two processes in parallel (module fixture); the full-length
+grid (3 × 30 time units) is `scripts/actuator_grid.py`.
 """
 import math
 import os
@@ -13,7 +14,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pytest
 
-from mems_control.config.actuator_cases import (DEFAULTS, RE_SMALL_CONFIG,
+from mems_control.config.actuator_cases import (CHAPTER, DEFAULTS, RE_SMALL_CONFIG,
                                                 build_estimator_controller, merged_config,
                                                 run_case)
 from mems_control.loop.actuator_loop import linearized_closed_loop
@@ -257,7 +258,7 @@ SHORT_LIMIT = {1.0: 2e-3, 3.0: 1.5e-2}
 
 def _short(args):
     zeta, r_e, overrides = args
-    res = run_case(zeta, r_e, step_time=SHORT_STEP, overrides=overrides)
+    res = run_case(zeta, r_e, step_time=SHORT_STEP, overrides=overrides, base=CHAPTER)
     out = res.pop('out')
     res['finite'] = bool(np.all(np.isfinite(out['u'])) and np.all(np.isfinite(out['x_hat'])))
     res['u_min'] = float(np.min(out['u']))
@@ -297,16 +298,16 @@ def test_re_small_documented_config_no_contact(short_runs):
     assert r['steady_rms'][-1] < 5e-2
 
 
-def test_linearized_loop_stable_at_the_default_and_re_small_ghat():
-    g0 = CTL['theta_g0']
+def test_linearized_loop_stable_at_the_chapter_and_re_small_ghat():
+    g0 = CHAPTER['controller']['theta_g0']
     g_small = RE_SMALL_CONFIG['controller']['theta_g0']
     for zeta in (0.1, 1.0, 3.0):
         for x in (0.05, 0.2, 0.35, 0.5, 0.7, 0.9):
             for r_e in (1.0, 3.0):
-                assert linearized_closed_loop(zeta, r_e, x, g0, DEFAULTS).real.max() < -0.05
-            assert linearized_closed_loop(zeta, 0.1, x, g_small, DEFAULTS).real.max() < -0.05
-    # r_e = 0.1 with the default ĝ0: loop gain g/ĝ ≈ 10–18, unstable (hence RE_SMALL_CONFIG)
-    assert linearized_closed_loop(1.0, 0.1, 0.5, g0, DEFAULTS).real.max() > 1.0
+                assert linearized_closed_loop(zeta, r_e, x, g0, CHAPTER).real.max() < -0.05
+            assert linearized_closed_loop(zeta, 0.1, x, g_small, CHAPTER).real.max() < -0.05
+    # r_e = 0.1 with the chapter's ĝ0: loop gain g/ĝ ≈ 10–18, unstable (hence RE_SMALL_CONFIG)
+    assert linearized_closed_loop(1.0, 0.1, 0.5, g0, CHAPTER).real.max() > 1.0
 
 
 def test_default_config_is_shared_by_the_grid():

@@ -30,6 +30,12 @@ Control law (per tick t, sample period Δt)
     u  = (1/ĝ)[y_d‴ − f̂ − Kᵀê + u_c],  u_c = u_a + u_b                            (6.39)
     θ̇_f = +γ1 |p_1n| ẽ1 φ,   θ̇_g = +γ2 |p_1n| ẽ1 φ u                      (6.66)–(6.67)
 
+Two additions (off in the chapter's form, on in the default, see "Robust form" below):
+
+    u  ← u + u_s(y_d),   u_s(y) = (3/2)·sqrt(3y)·(1 − y)       (static_feedforward)
+    θ̇_f ← (γ1 |p_1n| ẽ1 + γ_t e_y) φ_n,   e_y = y − y_d = ẑ1 + ẽ1 − y_d   (gamma_t)
+    φ_n = φ / ‖φ‖²  in both laws                                (normalized_laws)
+
 with P1 from the Lyapunov equation (6.58) (A − BKᵀ)ᵀP1 + P1(A − BKᵀ) + Q1 = 0 and P2 from
 the Riccati equation (6.59) (A − K_oCᵀ)ᵀP2 + P2(A − K_oCᵀ) − P2 B (2/r − 1/ρ²) Bᵀ P2 + Q2 = 0.
 Both are solved from the current parameters (K, K_o, Q1, Q2, r, ρ) and re-solved whenever any
@@ -43,6 +49,23 @@ site).
 The weights are integrated with explicit Euler over the elapsed time Δt (the derivative of
 tick k is applied at tick k+1), with the ball projection of (6.66)–(6.67) on θ_f and θ_g and
 an element-wise floor θ_g ≥ g_min (then ĝ = θ_gᵀφ ≥ g_min since φ ≥ 0, Σφ = 1).
+
+Robust form (the default: one configuration for ζ, r_e ∈ [0.1, 3])
+-------------------------------------------------------------------
+The true input gain g = (4/(9 r_e)) q spans 0.11–6.4 over the range, ~55×, and no frozen ĝ
+keeps g/ĝ inside the stable window of the chapter-like gains; the g-law, driven by the small
+ẽ1 only, cannot find g before the loop chatters. What does not depend on ζ and r_e is the
+static characteristic u_s (the equilibrium of (6.7)); at low frequency the plant seen from u
+is (4q/9)/(r_e s + 2(1 − y)) times the mechanics, whose gain differs little between r_e = 0.1
+and 3 below ω ≈ 0.5. So: u_s(y_d) carries the level (nothing to learn between levels), a
+fixed ĝ (γ_g = 0) in the middle of the window and K, K_o poles chosen on the linearized loop
+over the whole grid (`loop.actuator_loop.linearized_closed_loop`), a slower reference filter,
+and the f-law with a tracking-error term, which is integral action on e_y: the ẽ1 term alone
+is seen through the observer's DC gain 1/l3 and is too slow with a fast observer. The
+normalized laws make ḟ̂ = θ̇_fᵀφ = γ1|p_1n|ẽ1 + γ_t e_y exactly, so the linear design holds
+whatever the rules' overlap at the operating point. The tracking term is dropped while u is
+clipped at 0 and would push it further down (conditional integration, the anti-windup at the
+lower limit; at u_max the whole adaptation is frozen, as before).
 
 Deviations from the chapter, and why
 ------------------------------------
@@ -100,6 +123,18 @@ from mems_control.numerics.reference_filter import ReferenceFilter
 from mems_control.numerics.weights import weight_matrix
 
 RESIDUAL_TOL = 1e-9
+_POSITIVE = ('r', 'rho', 'gamma_f', 'gamma_g', 'gamma_t', 'm_theta_f', 'm_theta_g', 'g_min',
+             'u_max', 'max_adapt_dt')
+
+
+def static_voltage(y):
+    """Return u_s(y) = (3/2)·sqrt(3y)·(1 − y), the voltage that holds the plate at rest at y.
+
+    (6.7) at rest (v = 0, q' = 0, so q² = 3y and u = (3/2) q (1 − y)): the normalized static
+    characteristic (6.6), the same for every ζ and r_e. y is taken in [0, 1].
+    """
+    y = min(max(float(y), 0.0), 1.0)
+    return 1.5 * math.sqrt(3.0 * y) * (1.0 - y)
 
 
 def care_residual(A, B, Q, P, r, rho):
@@ -175,7 +210,8 @@ class AdaptiveFuzzyController:
                  theta_g0=0.35, m_theta_f=50.0, m_theta_g=50.0, g_min=0.02, u_max=3.0,
                  contact_guard=0.95, use_ub=False, literal_signs=False,
                  freeze_on_saturation=True, zeta_hat=None, max_adapt_dt=0.1,
-                 solve_each_tick=False, slew_rate=0.0):
+                 solve_each_tick=False, slew_rate=0.0, gamma_t=0.0, normalized_laws=False,
+                 static_feedforward=False):
         if not isinstance(reference, ReferenceFilter):
             raise TypeError('reference must be a ReferenceFilter (its own instance)')
         self.reference = reference
@@ -190,7 +226,8 @@ class AdaptiveFuzzyController:
                         literal_signs=literal_signs,
                         freeze_on_saturation=freeze_on_saturation, zeta_hat=zeta_hat,
                         max_adapt_dt=max_adapt_dt, solve_each_tick=solve_each_tick,
-                        slew_rate=slew_rate)
+                        slew_rate=slew_rate, gamma_t=gamma_t, normalized_laws=normalized_laws,
+                        static_feedforward=static_feedforward)
         L = self.basis.n_rules
         self.theta_f0 = np.broadcast_to(np.asarray(theta_f0, dtype=float), (L,)).copy()
         self.theta_g0 = np.broadcast_to(np.asarray(theta_g0, dtype=float), (L,)).copy()
@@ -215,10 +252,9 @@ class AdaptiveFuzzyController:
             raise ValueError('K does not make A − BKᵀ Hurwitz')
         if np.any(np.linalg.eigvals(A_CHAIN - np.outer(K_o, C_CHAIN)).real >= 0.0):
             raise ValueError('K_o does not make A − K_oCᵀ Hurwitz')
-        for name in ('r', 'rho', 'gamma_f', 'gamma_g', 'm_theta_f', 'm_theta_g', 'g_min',
-                     'u_max', 'max_adapt_dt'):
+        for name in _POSITIVE:
             v = float(cur[name])
-            gamma = name in ('gamma_f', 'gamma_g')
+            gamma = name in ('gamma_f', 'gamma_g', 'gamma_t')
             if not (math.isfinite(v) and (v >= 0.0 if gamma else v > 0.0)):
                 raise ValueError(f'{name} must be finite and {">=" if gamma else ">"} 0, '
                                  f'got {v}')
@@ -246,9 +282,10 @@ class AdaptiveFuzzyController:
         self._params = cur
         self.K, self.K_o = K, K_o
         self.Q1, self.Q2 = Q1, Q2
-        for name in ('r', 'rho', 'gamma_f', 'gamma_g', 'm_theta_f', 'm_theta_g', 'g_min',
-                     'u_max', 'max_adapt_dt'):
+        for name in _POSITIVE:
             setattr(self, name, cur[name])
+        self.normalized_laws = bool(cur['normalized_laws'])
+        self.static_feedforward = bool(cur['static_feedforward'])
         self.contact_guard = float(cur['contact_guard'])
         self.slew.rate = slew_rate
         self.use_ub = bool(cur['use_ub'])
@@ -274,6 +311,11 @@ class AdaptiveFuzzyController:
         self.counts = {'ticks': 0, 'rejected_inputs': 0, 'guard_cuts': 0, 'saturated': 0,
                        'projections_f': 0, 'projections_g': 0, 'g_floor': 0}
         self._diag = {}
+
+    @property
+    def command_range(self):
+        """Return the command's limits (0, u_max)."""
+        return (0.0, self.u_max)
 
     def _check_observer(self, observer):
         if not (np.allclose(observer.K, self.K) and np.allclose(observer.K_o, self.K_o)):
@@ -318,6 +360,20 @@ class AdaptiveFuzzyController:
         self.theta_g = th_g
         self.counts['projections_f'] += int(pf)
         self.counts['projections_g'] += int(pg)
+
+    def _law_rates(self, phi, we1, e_y, u, sat_low):
+        """Return (θ̇_f, θ̇_g) of (6.66)–(6.67), plus the tracking term γ_t e_y of the f-law.
+
+        θ̇_f = (γ_f w ẽ1 + γ_t e_y) φ_n,  θ̇_g = γ_g w ẽ1 u φ_n, with φ_n = φ, or φ/‖φ‖² when
+        `normalized_laws` (then ḟ̂ = θ̇_fᵀφ = γ_f w ẽ1 + γ_t e_y whatever the rules' overlap).
+        The tracking term is integral action on e_y = y − y_d; it is dropped while u is clipped
+        at 0 and it would push u further down (conditional integration: anti-windup).
+        """
+        phi_n = phi / float(phi @ phi) if self.normalized_laws else phi
+        s_t = self.gamma_t * e_y
+        if sat_low and s_t > 0.0:
+            s_t = 0.0
+        return ((self.gamma_f * we1 + s_t) * phi_n, self.gamma_g * we1 * u * phi_n)
 
     def _setpoint_state(self, z_d):
         if self.zeta_hat is not None:
@@ -403,6 +459,8 @@ class AdaptiveFuzzyController:
         u_b = float(self._ub_gain @ e_hat) if self.use_ub else 0.0
         u_c = u_a + u_b
         u_raw = (y_d3 - f_hat - float(self.K @ e_hat) + u_c) / g_hat
+        if self.static_feedforward:
+            u_raw += static_voltage(z_d[0])
         if not math.isfinite(u_raw):
             self.counts['rejected_inputs'] += 1
             return self._out(self._limit(t, 0.0), 'non_finite_command')
@@ -412,8 +470,8 @@ class AdaptiveFuzzyController:
             self.counts['saturated'] += 1
         u = self._limit(t, u)
         if not (sat_high and self.freeze_on_saturation):
-            self._theta_dot = (self.gamma_f * w * e1 * phi,
-                               self.gamma_g * w * e1 * phi * u)
+            self._theta_dot = self._law_rates(phi, w * e1, y_meas - z_d[0], u,
+                                              u_raw < 0.0 and self.freeze_on_saturation)
         self._diag = {'f_hat': f_hat, 'g_hat': g_hat, 'u_a': u_a, 'u_b': u_b, 'u_c': u_c,
                       'u_raw': u_raw, 'e1_tilde': e1, 'e_hat': e_hat.tolist()}
         return self._out(u, 'ok')
