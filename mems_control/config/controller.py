@@ -79,7 +79,7 @@ def controller_params(model_name):
         Param('ff_gate', 0.2, 'Carrier mode: no feed-forward where |cos ντ| < ff_gate.',
               lo=0.0, hi=1.0),
         *reference_params(),
-        Param('rho_min_period', 5.0, 'Seconds between ρ_min evaluations for /diagnostics, '
+        Param('rho_min_period', 20.0, 'Seconds between ρ_min evaluations for /diagnostics, '
               'of simulated time or wall time as diagnostics_clock says (0: off; a ρ change '
               'is checked at once).',
               lo=0.0, hi=3600.0, read_only=True),

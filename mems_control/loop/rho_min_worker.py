@@ -11,7 +11,7 @@ import sys
 import threading
 
 PACE_WAIT = 0.05   # s: the worker's longest wait for a tick (a paused loop does not stall it)
-SWITCH_INTERVAL = 5e-4   # s: the tick thread's longest wait for the GIL the worker holds
+SWITCH_INTERVAL = 1e-4   # s: the tick thread's longest wait for the GIL the worker holds
 
 
 class RhoMinWorker:
@@ -30,6 +30,7 @@ class RhoMinWorker:
         self._jobs = queue.Queue(maxsize=1)
         self._gap = None              # set after each command once the thread runs
         self._thread = None
+        self._busy = False            # an evaluation is running (only then is a gap signalled)
 
     def submit(self, controller):
         """Queue ρ_min at the controller's last estimate (none yet: nothing).
@@ -52,7 +53,7 @@ class RhoMinWorker:
 
     def tick_gap(self):
         """Signal that a command has gone out: the gap in which the worker may solve."""
-        if self._gap is not None:
+        if self._busy:
             self._gap.set()
 
     def _pace(self):
@@ -63,9 +64,12 @@ class RhoMinWorker:
     def _run(self):
         while True:
             controller, x, Q, r = self._jobs.get()
+            self._busy = True
             try:
                 bound = controller.rho_min(x, Q, r, pace=self._pace)
                 self.rho_min = bound.rho_min
                 self.hamiltonian_rho_min = bound.hamiltonian_rho_min
             except Exception as exc:  # never let the worker die silently
                 self.on_error(exc)
+            finally:
+                self._busy = False

@@ -6,9 +6,11 @@ no liveliness is offered), ALIVE (its liveliness is asserted: the process runs, 
 Python thread is doing) or LOST (its liveliness lapsed, or it left the graph). With a, the age
 of the last estimate at the latest /clock, in sample periods, the safe state is entered when
 
-* LOST and a > `periods`, or LOST and a sample waiting for its estimate for more than
-  `dead_wall_ns` of wall time (the lease; since its /clock, or since the last estimate if that
-  came later): dead, safe at once, also between two ticks (`link` answers the latest sample);
+* LOST and a sample waiting for its estimate for more than `dead_wall_ns` of wall time (the
+  lease; since its /clock, or since the last estimate if that came later): dead, safe at
+  once, also between two ticks (`link` answers the latest sample). Without wall times
+  (`dead_wall_ns` None): LOST and a > `periods`. A LOST link whose wait is shorter is held to
+  `late_periods`, as an alive one;
 * ALIVE and a > `late_periods`: alive but silent for that long (stuck, or degraded and no
   longer publishing). Until then a late estimate is waited for: nothing is published, the
   plant holds the last command, and the estimate answers its sample when it comes;
@@ -89,7 +91,9 @@ class Watchdog:
         age, limit = self.age_periods(t_ns, period_ns), self.bound()
         if limit <= 0 or age is None:
             return False
-        return age > limit or (self.state == LOST and self._silent())
+        if self.state == LOST and not self.safe and self.dead_wall_ns is not None:
+            return self._silent() or age > max(self.late_periods, self.periods)
+        return age > limit
 
     def _silent(self):
         """Tell whether a sample has waited for its estimate more than `dead_wall_ns`."""

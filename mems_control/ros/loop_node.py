@@ -30,7 +30,7 @@ from mems_sim.models import MODELS
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 CLOCK_TOPIC = 'clock'
 ALIVE_TOPIC = 'estimator_alive'   # the estimator's liveliness: a writer that never writes
-LIVELINESS_LEASE_S = 0.008        # the reader's lease: kill -9 seen within ~8 ms
+LIVELINESS_LEASE_S = 0.006        # the reader's lease: kill -9 seen within ~6 ms
 
 
 def liveliness_qos(offered=False):

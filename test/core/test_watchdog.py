@@ -282,6 +282,25 @@ def test_lost_link_with_a_sample_waiting_longer_than_the_lease_trips_before_peri
     assert wd.dead_entries == 1
 
 
+def test_lost_link_at_1khz_waits_for_the_lease_not_the_period_count():
+    """At 1 kHz a LOST link waits for the lease, not for the period count.
+
+    Wall times passed in: ages past `periods` with a wait within the lease are no trip (a
+    starved estimator, late by less than the lease); past the lease: dead.
+    """
+    wd = Watchdog(PassThrough(), periods=4, late_periods=50, dead_wall_ns=6 * MS)
+    wd.link(ALIVE, 0)
+    for k in (0, 1):
+        wd.clock(k * TS, TS if k else None, k * MS)
+        answered_at(wd, k, 0.5, k * MS + MS // 2)
+    wd.clock(2 * TS, TS, 2 * MS)                 # sample 2 waits from 2 ms
+    assert wd.link(LOST, 3 * MS) == (None, None)
+    for k in range(3, 9):                        # ages 2..7 periods, waits 1..6 ms: no trip
+        assert wd.clock(k * TS, TS, k * MS) == (None, None), k
+    assert wd.link(LOST, 8 * MS + MS // 2) == (0.0, ENTERED)   # 6.5 ms > 6: dead
+    assert wd.answered_ns == 8 * TS and wd.dead_entries == 1
+
+
 def test_a_lapse_at_a_tick_of_a_slow_loop_is_no_trip():
     """LOST just after a tick whose estimate is on its way (wait < lease): no entry."""
     wd = Watchdog(PassThrough(), periods=4, late_periods=50, dead_wall_ns=8 * MS)

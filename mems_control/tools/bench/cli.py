@@ -39,6 +39,10 @@ def add_arguments(parser):
     parser.add_argument('--soak', type=float, default=0.0, metavar='SECONDS',
                         help='also a long 1 kHz realtime run sampling RSS and counting safe '
                         'entries, ending with a kill -9 of the estimator (e.g. 600)')
+    parser.add_argument('--rt-priority', type=int, default=0, metavar='N',
+                        help='run the realtime node processes under SCHED_FIFO priority N '
+                        '(MEMS_RT_PRIORITY; needs CAP_SYS_NICE or an rtprio limit; default 0: '
+                        'normal priority)')
     parser.add_argument('--reliable', action='store_true',
                         help='realtime runs with reliable QoS (default best effort)')
     parser.add_argument('--qos-depth', type=int, default=1,
@@ -86,6 +90,8 @@ def cmd_bench(args):
     """Run the bench with the parsed `args`, print the table, write the JSON."""
     from mems_control.tools.kernel_cache import announce_compilation
     announce_compilation()
+    if getattr(args, 'rt_priority', 0):
+        os.environ['MEMS_RT_PRIORITY'] = str(args.rt_priority)   # the node processes' own
     log_path = args.log or os.path.join(tempfile.gettempdir(),
                                         f'mems_bench-{time.strftime("%Y%m%d-%H%M%S")}.log')
     from mems_control.tools.domain import claimed_domain, private_environment
