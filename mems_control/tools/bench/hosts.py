@@ -24,7 +24,8 @@ from mems_control.tools.bench.realtime import NODE_MODULES, _node_env, bench_rea
 HOST_OF = {'plant': 'a', 'estimator': 'b', 'controller': 'b', 'recorder': 'b'}
 MODULES = {**NODE_MODULES, 'recorder': 'mems_control.ros.recorder_node'}
 WAIT = 5.0      # wall seconds the estimator waits for a measurement or a command (lockstep)
-COUNTERS = ('predictions', 'missing_commands', 'command_misses', 'rejected_inputs')
+COUNTERS = ('predictions', 'missing_commands', 'command_misses', 'rejected_inputs',
+            'safe_entries', 'superseded_estimates')
 STALL = 'no command for sample'       # the plant's lockstep timeout line
 SAMPLE_0 = 'no command for sample t=0.0000 '
 TRAJECTORY = ('t', 'x', 'x_hat', 'x_d', 'u', 'meas_ns', 'y')
@@ -63,6 +64,8 @@ def lockstep_argv(node, params_file, out, duration, seed):
     argv += ['--params-file', params_file]
     if node == 'estimator':      # lockstep: a late message is waited for, never taken as lost
         argv += ['-p', f'loss_wait:={WAIT}', '-p', f'command_wait:={WAIT}']
+    if node == 'controller':     # its dead-estimator rule is on wall time (a lease): off
+        argv += ['-p', 'watchdog_periods:=0']
     if node == 'plant':
         argv += ['-p', 'mode:=lockstep', '-p', f'duration:={duration}', '-p', f'seed:={seed}',
                  '-p', 'lockstep_timeout:=10.0', '-p', 'wait_for_recorder:=recorder',
