@@ -12,7 +12,7 @@ import pytest
 from mems_control.config.factories import loop_objects
 from mems_control.config.schema import ConfigError
 from mems_control.loop.closed_loop import run_loop
-from mems_control.loop.metrics import run_metrics
+from mems_control.loop.metrics import run_metrics, steady_limit_ticks
 from mems_control.numerics.controllers.hinf import HInfController
 from mems_control.numerics.estimators.augmented import (
     AugmentedModel, model_of_estimate)
@@ -242,3 +242,14 @@ def test_controller_names_the_estimator_does_not_estimate_are_refused():
     params = prepare_params('vdp_duffing', duration=1.0, overrides=over)
     with pytest.raises(ConfigError, match=r"estimated \['k'\]"):
         loop_objects(params)
+
+
+def test_steady_limit_ticks_counts_the_second_half_at_the_limit():
+    t = np.arange(10) * 0.5                        # second half: t ≥ 2.25, ticks 5..9
+    u = np.array([50, -50, 1, 2, 3, 49.9, -50, 50, 50 * (1 - 1e-12), 0.0])
+    assert steady_limit_ticks(u, t, 50.0) == 3     # ticks 6, 7, 8; 0..1 are before the half
+    m = run_metrics(('a',), t, np.zeros((10, 1)), np.zeros((10, 1)), np.zeros((10, 1)), u,
+                    u_max=50.0)
+    assert m['steady_limit_ticks'] == 3
+    assert 'steady_limit_ticks' not in run_metrics(('a',), t, np.zeros((10, 1)),
+                                                   np.zeros((10, 1)), np.zeros((10, 1)), u)
