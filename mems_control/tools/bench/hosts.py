@@ -80,8 +80,11 @@ def lockstep_run(bag, duration, seed, domain, scenario='vdp_duffing', node_prefi
     The bag goes to `bag`; returns {'attempts': runs made, 'exit': {node: code}}. A run whose
     sample 0 got no command (a start-up race of the DDS matching: the plant sees the
     controller's publisher before that publisher has matched the plant's subscription) is
-    made again, at most `attempts` times in all; any other miss, a process that fails, or a
-    plant not done within `timeout` s, is a RuntimeError with the end of each stderr.
+    made again, at most `attempts` times in all, as is one whose bag lacks commands of the
+    first samples (the controller's publisher had not matched the recorder yet: the plant's
+    start gate sees the recorder on its own topics only); any other miss, a process that
+    fails, or a plant not done within `timeout` s, is a RuntimeError with the end of each
+    stderr.
     """
     from mems_control.config.files import resolve_scenario
     params_file = resolve_scenario(scenario)
@@ -90,8 +93,13 @@ def lockstep_run(bag, duration, seed, domain, scenario='vdp_duffing', node_prefi
             shutil.rmtree(bag)
         stall, codes, tails = _lockstep_once(bag, params_file, duration, seed, domain,
                                              node_prefix or {}, node_env or {}, timeout)
-        if not (stall and SAMPLE_0 in tails['plant'] and attempt < attempts):
+        if attempt == attempts:
             break
+        if stall and SAMPLE_0 in tails['plant']:
+            continue
+        if not (stall or any(codes.values())) and os.path.isdir(bag) and not complete(bag):
+            continue
+        break
     if stall or any(codes.values()) or not os.path.isdir(bag):
         why = 'a command missed its sample, ' if stall else ''
         raise RuntimeError(f'lockstep run failed ({why}exit codes {codes}, attempt '
@@ -135,6 +143,13 @@ def _lockstep_once(bag, params_file, duration, seed, domain, prefix, node_env, t
         tails[node] = fh.read()
         fh.close()
     return stalled, {node: p.returncode for node, p in procs.items()}, tails
+
+
+def complete(bag):
+    """Tell whether the bag holds a command for every measurement it holds."""
+    run = trajectory(bag)
+    return run['t'].size > 0 and np.array_equal(np.round(run['t'] * 1e9).astype(np.int64),
+                                                run['meas_ns'])
 
 
 def trajectory(bag):
