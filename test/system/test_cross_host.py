@@ -107,10 +107,15 @@ def test_a_one_second_link_drop_goes_safe_and_recovers(untouched_machine, node_e
             *prefix['plant'], *node_processes_argv('plant', params_file,
                                                    common + extra['plant'])])
 
-        def flowing():         # the loop's messages cross the link: > 10 kB in 0.5 s
-            rx0 = pair.counters('b')[0]
-            time.sleep(0.5)
-            return pair.counters('b')[0] - rx0 > 10_000
+        def flowing():
+            # the loop runs across the link: samples one way, commands the other, for 2 s
+            # on end (discovery's bursts are shorter)
+            for _ in range(4):
+                a0, b0 = pair.counters('a')[0], pair.counters('b')[0]
+                time.sleep(0.5)
+                if pair.counters('b')[0] - b0 < 10_000 or pair.counters('a')[0] - a0 < 3_000:
+                    return False
+            return True
         _wait_for(flowing, 'the loop running across the link', node_processes)
         time.sleep(1.0)
         t_down = time.time()
