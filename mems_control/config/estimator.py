@@ -119,6 +119,32 @@ def augmented_filter_values(model, v):
     return aug, full['Q'], R, full['W'], full['P0'], x0
 
 
+def update_filter(est, model_name, v):
+    """Apply the estimator values `v` to a running H∞ KF or EKF; ValueError to refuse.
+
+    Q, R, W and θ are checked first (nothing is applied on a refusal); the model, Q, R, W
+    and θ are then replaced, augmented as at start-up (`augmented_filter_values`).
+    """
+    model, Q, R, W, _, _ = augmented_filter_values(model_from_values(model_name, v), v)
+    n, m = model.n, len(v['measured'])
+    Q, R, W = weight_matrix('Q', Q, n), weight_matrix('R', R, m), weight_matrix('W', W, n)
+    for name, value in (('Q', Q), ('R', R), ('W', W)):
+        check = getattr(est, f'check_{name}', None)
+        if check is not None:
+            ok, reason = check(value)
+            if not ok:
+                raise ValueError(reason)
+    ok, reason = est.check_theta(v['theta'])
+    if not ok:
+        raise ValueError(reason)
+    est.model = model
+    est.set_Q(Q)
+    est.set_R(R)
+    if hasattr(est, 'set_W'):
+        est.set_W(W)
+    est.set_theta(v['theta'])
+
+
 DEFAULT_METHOD = 'hinf_kf'
 
 

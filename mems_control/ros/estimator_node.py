@@ -21,9 +21,8 @@ from std_msgs.msg import Empty
 
 from mems_control.config import actuator_methods
 from mems_control.config.estimator import (DEFAULT_METHOD, FILTERS, check_method,
-                                           estimator_from_values, estimator_params)
-from mems_control.config.models import model_from_values
-from mems_control.config.schema import diag_or_full
+                                           estimator_from_values, estimator_params,
+                                           update_filter)
 from mems_control.loop.rejection import InputRejected
 from mems_control.loop.sample_pairing import SamplePairing
 from mems_control.ros import fast_io
@@ -118,26 +117,7 @@ class EstimatorNode(LoopNode):
             self.pairing.max_predictions = v['max_predictions']
 
     def _update_filter(self, v):
-        model = model_from_values(self.model_name, v)
-        n, m = model.n, len(v['measured'])
-        Q, R, W = (diag_or_full('Q', v['Q'], n), diag_or_full('R', v['R'], m),
-                   diag_or_full('W', v['W'], n))
-        est = self.est
-        for name, value in (('Q', Q), ('R', R), ('W', W)):
-            check = getattr(est, f'check_{name}', None)
-            if check is not None:
-                ok, reason = check(value)
-                if not ok:
-                    raise ValueError(reason)
-        ok, reason = est.check_theta(v['theta'])
-        if not ok:
-            raise ValueError(reason)
-        est.model = model
-        est.set_Q(Q)
-        est.set_R(R)
-        if hasattr(est, 'set_W'):
-            est.set_W(W)
-        est.set_theta(v['theta'])
+        update_filter(self.est, self.model_name, v)
 
     # -- inputs -----------------------------------------------------------------------------
     def _on_command(self, msg):

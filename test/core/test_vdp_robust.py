@@ -9,7 +9,8 @@ estimates against the plant's true values, and the loop against the robustness b
 import numpy as np
 import pytest
 
-from mems_control.config.factories import loop_objects
+from mems_control.config.estimator import estimator_from_values, update_filter
+from mems_control.config.factories import loop_objects, loop_values
 from mems_control.config.schema import ConfigError
 from mems_control.loop.closed_loop import run_loop
 from mems_control.loop.metrics import run_metrics, steady_limit_ticks
@@ -253,3 +254,16 @@ def test_steady_limit_ticks_counts_the_second_half_at_the_limit():
     assert m['steady_limit_ticks'] == 3
     assert 'steady_limit_ticks' not in run_metrics(('a',), t, np.zeros((10, 1)),
                                                    np.zeros((10, 1)), np.zeros((10, 1)), u)
+
+
+def test_runtime_update_of_the_joint_filter():
+    """A θ and a Q change apply to the 9-state filter; a bad Q is refused, nothing applied."""
+    params = prepare_params('vdp_duffing', duration=1.0)
+    v = loop_values(params)['estimator']
+    est = estimator_from_values('vdp_duffing', v)
+    update_filter(est, 'vdp_duffing', {**v, 'theta': 0.02, 'estimated_Q': 1e-5})
+    assert est.theta == 0.02 and est.model.n == 9
+    np.testing.assert_array_equal(np.diag(est.Q), [1e-6] * 4 + [1e-5] * 5)
+    with pytest.raises(ValueError, match='Q'):
+        update_filter(est, 'vdp_duffing', {**v, 'theta': 0.03, 'Q': [1.0, -1.0, 1.0, 1.0]})
+    assert est.theta == 0.02
