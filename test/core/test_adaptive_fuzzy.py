@@ -28,8 +28,10 @@ from mems_control.numerics.estimators.flatness_observer import (A_CHAIN, B_CHAIN
 from mems_control.numerics.reference_filter import ReferenceFilter, Staircase
 
 CTL = DEFAULTS['controller']
-K = feedback_gain(DEFAULTS['gains']['K_poles'])
-K_O = observer_gain(DEFAULTS['gains']['Ko_poles'])
+# the chapter's gains (poles −4, −10) for the equation tests; the default's (−3, −50) through
+# `merged_config()` in the controller tests
+K = feedback_gain(CHAPTER['gains']['K_poles'])
+K_O = observer_gain(CHAPTER['gains']['Ko_poles'])
 
 
 def _basis():
@@ -102,11 +104,13 @@ def test_p1_p2_satisfy_their_equations(r, rho):
 def test_controller_solves_p1_p2_and_refuses_bad_params():
     cfg = merged_config()
     obs, ctl = build_estimator_controller(cfg)
-    assert ctl.residuals['P1'] < 1e-9 and ctl.residuals['P2'] < 1e-9
+    # residuals relative to ‖P2‖ (≈ 7.8e3 for the default K_o poles at −50)
+    tol2 = 1e-9 * max(1.0, float(np.max(np.abs(ctl.P2))))
+    assert ctl.residuals['P1'] < 1e-9 and ctl.residuals['P2'] < tol2
     assert ctl.p1n == pytest.approx(ctl.P2[0, 2])
     P2_old = ctl.P2.copy()
     ctl.set_params(rho=3.0)                       # re-solved from the new parameters
-    assert not np.allclose(ctl.P2, P2_old) and ctl.residuals['P2'] < 1e-9
+    assert not np.allclose(ctl.P2, P2_old) and ctl.residuals['P2'] < tol2
     with pytest.raises(ValueError):
         ctl.set_params(r=-1.0)
     assert ctl.r == CTL['r'] and ctl.rho == 3.0    # refused: old value kept
