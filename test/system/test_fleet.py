@@ -92,7 +92,10 @@ def launched(tmp_path_factory, ros_domain):
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv('ROS_LOG_DIR', str(tmp / 'ros_log'))
         mp.setenv('PYTHONPATH', REPO + os.pathsep + os.environ.get('PYTHONPATH', ''))
-        common = {'params_file': str(path), 'duration': str(DURATION), 'record': 'true'}
+        # the recorders get 10 s (not 2) to take what is queued after the plants end: one
+        # process records both devices, and on a loaded machine it lags
+        common = {'params_file': str(path), 'duration': str(DURATION), 'record': 'true',
+                  'shutdown_grace': '10.0'}
         fleet = run_launch('fleet.launch.py', {**common, 'devices': '2', 'process_per': 'role',
                                                'bag': str(tmp / 'fleet')})
         solo = run_launch('device.launch.py', {**common, 'namespace': 'solo',
