@@ -52,20 +52,13 @@ an element-wise floor θ_g ≥ g_min (then ĝ = θ_gᵀφ ≥ g_min since φ ≥
 
 Robust form (the default: one configuration for ζ, r_e ∈ [0.1, 3])
 -------------------------------------------------------------------
-The true input gain g = (4/(9 r_e)) q spans 0.11–6.4 over the range, ~55×, and no frozen ĝ
-keeps g/ĝ inside the stable window of the chapter-like gains; the g-law, driven by the small
-ẽ1 only, cannot find g before the loop chatters. What does not depend on ζ and r_e is the
-static characteristic u_s (the equilibrium of (6.7)); at low frequency the plant seen from u
-is (4q/9)/(r_e s + 2(1 − y)) times the mechanics, whose gain differs little between r_e = 0.1
-and 3 below ω ≈ 0.5. So: u_s(y_d) carries the level (nothing to learn between levels), a
-fixed ĝ (γ_g = 0) in the middle of the window and K, K_o poles chosen on the linearized loop
-over the whole grid (`loop.actuator_loop.linearized_closed_loop`), a slower reference filter,
-and the f-law with a tracking-error term, which is integral action on e_y: the ẽ1 term alone
-is seen through the observer's DC gain 1/l3 and is too slow with a fast observer. The
-normalized laws make ḟ̂ = θ̇_fᵀφ = γ1|p_1n|ẽ1 + γ_t e_y exactly, so the linear design holds
-whatever the rules' overlap at the operating point. The tracking term is dropped while u is
-clipped at 0 and would push it further down (conditional integration, the anti-windup at the
-lower limit; at u_max the whole adaptation is frozen, as before).
+g = (4/(9 r_e)) q spans ~55× over the range and the g-law, driven by the small ẽ1, cannot find
+it before the loop chatters. What does not depend on ζ, r_e is the static characteristic u_s;
+so u_s(y_d) carries the level, ĝ is fixed (γ_g = 0) inside the window of gains for which the
+loop linearized over the whole grid is stable (`loop.actuator_loop.linearized_closed_loop`),
+and the γ_t term is integral action on e_y (the ẽ1 term reaches a constant model error only
+through the observer's DC gain 1/l3). It is dropped while u is clipped at 0 and would push it
+further down (conditional integration; at u_max all adaptation is frozen). docs/models.md 2.5.
 
 Deviations from the chapter, and why
 ------------------------------------
