@@ -132,9 +132,13 @@ def test_a_one_second_link_drop_goes_safe_and_recovers(untouched_machine, node_e
     summary = json.loads(stats.read_text())
     assert summary['ticks'] == TICKS, summary           # the run went on to its end
     # the plant: no command through the drop (it held the last one), commands again after
-    held = _first(logs['plant'], r'^holding u=', t_down)
+    # (its log lines are throttled to one a second per kind: a hold logged just before the
+    # cut covers the drop's; a hold logged after the first one means that commands came
+    # in between)
+    held = _first(logs['plant'], r'^holding u=', t_down - 1.0)
     assert held is not None, logs['plant']
-    assert _first(logs['plant'], r'^commands resumed', held) is not None, logs['plant']
+    assert _first(logs['plant'], r'^(commands resumed|holding u=)', held + 1e-6) is not None, \
+        logs['plant']
     assert summary['command_misses'] >= 20, summary
     # the controller: its estimator (same host) stays alive, so a late estimate is waited
     # for; whether the first /clock after the drop finds the estimate too old depends on
