@@ -92,11 +92,12 @@ def loop_objects(params, namespace='/'):
     ctrl = _build('controller', cn.controller_from_values, model_name, v)
     if hasattr(ctrl, 'attach'):       # the adaptive law reads the flat estimate in process
         ctrl.attach(est)
-    missing = [nm for nm in getattr(ctrl, 'estimated', ())
-               if nm not in getattr(getattr(est, 'model', None), 'state_names', ())]
-    if missing:                       # through the topics every estimate would be refused
-        raise ConfigError(f"invalid parameter for node 'controller': estimated {missing} "
-                          "are not entries of the estimate (the estimator's estimated)")
+    if hasattr(ctrl, 'estimated'):    # through the topics the names must match exactly
+        names = tuple(getattr(est, 'model', sim.model).state_names)
+        if names != tuple(sim.model.state_names) + ctrl.estimated:
+            raise ConfigError(f"invalid parameter for node 'controller': estimated "
+                              f"{list(ctrl.estimated)} must be the estimate's extra entries "
+                              f"{list(names[sim.model.n:])} (the estimator's estimated)")
     if not v['plant']['duration'] > 0:
         raise ValueError('an offline run needs a finite duration: set plant duration')
     return sim, est, ctrl, int(round(v['plant']['duration'] / v['plant']['dt']))

@@ -238,10 +238,15 @@ def test_bad_estimated_names_are_refused(value):
         loop_objects(params)
 
 
-def test_controller_names_the_estimator_does_not_estimate_are_refused():
-    over = ['estimator.estimated=Omega2', 'controller.estimated=Omega2, k']
+@pytest.mark.parametrize('controller', ['Omega2, k', '', 'k, Omega2'])
+def test_controller_must_take_the_estimate_entries_the_estimator_publishes(controller):
+    """Through the topics a reader takes exactly the names published: refused up front."""
+    over = ['estimator.estimated=Omega2, k', f'controller.estimated={controller!r}']
     params = prepare_params('vdp_duffing', duration=1.0, overrides=over)
-    with pytest.raises(ConfigError, match=r"estimated \['k'\]"):
+    if controller == 'Omega2, k':
+        loop_objects(params)
+        return
+    with pytest.raises(ConfigError, match=r"must be the estimate's extra entries"):
         loop_objects(params)
 
 

@@ -37,6 +37,8 @@ def test_two_devices_run_as_their_solo_runs(tmp_path):
         for node, section in device_params(overrides).items():
             if node in NODES:
                 sections[f'{ns}/{node}'] = section
+            elif node == '/**':   # the shared section (model, estimated): this device's nodes
+                sections[f'{ns}/*'] = section
     path = tmp_path / 'params.yaml'
     path.write_text(yaml.safe_dump(sections, sort_keys=False))
     ctx = rclpy.context.Context()
@@ -46,9 +48,10 @@ def test_two_devices_run_as_their_solo_runs(tmp_path):
     try:
         for ns in DEVICES:
             plant = PlantNode(context=ctx, namespace=ns)
-            nodes = [plant, EstimatorNode(context=ctx, namespace=ns),
-                     ControllerNode(context=ctx, namespace=ns),
-                     RunCollector(plant.sim.model.state_names, context=ctx, namespace=ns)]
+            est = EstimatorNode(context=ctx, namespace=ns)
+            nodes = [plant, est, ControllerNode(context=ctx, namespace=ns),
+                     RunCollector(plant.sim.model.state_names, context=ctx, namespace=ns,
+                                  estimate_names=est.state_names)]
             for nd in nodes:
                 ex.add_node(nd)
             devices[ns] = nodes
