@@ -24,6 +24,9 @@ DEVICE_SECTIONS = {'/dev3/controller': {'rho': RHO3}}
 SOLO = {'/dev1': [f'plant.seed={BASE_SEED}'],
         '/dev2': [f'plant.seed={BASE_SEED + 1}'],
         '/dev3': [f'plant.seed={BASE_SEED + 2}', f'controller.rho={RHO3!r}']}
+# the watchdog off in both runs: its dead-estimator rule is a wall-time lease, which on a
+# loaded machine may answer a lockstep sample with the safe command
+NO_WATCHDOG = ['controller.watchdog_periods=0']
 WALL = 120.0      # a generous bound on each wait (the runs take ~2 s)
 
 
@@ -31,7 +34,7 @@ WALL = 120.0      # a generous bound on each wait (the runs take ~2 s)
 def fleet_run(tmp_path_factory):
     """Run three devices' plants, estimators, controllers in one process: their nodes, data."""
     tmp = tmp_path_factory.mktemp('fleet')
-    params = prepare_params('vdp_duffing', DURATION)
+    params = prepare_params('vdp_duffing', DURATION, overrides=NO_WATCHDOG)
     for key, values in DEVICE_SECTIONS.items():
         params[key] = {'ros__parameters': values}
     path = tmp / 'params.yaml'
@@ -84,7 +87,7 @@ def complete(collector, ticks):
 
 def solo_run(overrides, tmp):
     """One device alone (plant, estimator, controller: `mems run`'s session): its arrays."""
-    params = prepare_params('vdp_duffing', DURATION, overrides=overrides)
+    params = prepare_params('vdp_duffing', DURATION, overrides=overrides + NO_WATCHDOG)
     with LoopSession(params, str(tmp / 'solo_params.yaml')) as s:
         assert s.start()
         s.run_until_finished(WALL)

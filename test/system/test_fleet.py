@@ -87,6 +87,9 @@ def launched(tmp_path_factory, ros_domain):
     # a publisher keeps 1000 samples for a reliable subscriber that lags (the recorders, one
     # process for both devices, on a loaded machine): with the default 10 one was lost
     params['/**']['ros__parameters']['qos_depth'] = 1000
+    # the watchdog off: its dead-estimator rule is a wall-time lease, which on a loaded
+    # machine answers a lockstep sample with the safe command (not a lockstep computation)
+    params['controller']['ros__parameters']['watchdog_periods'] = 0
     path = tmp / 'params.yaml'
     path.write_text(yaml.safe_dump(params, sort_keys=False))
     with pytest.MonkeyPatch.context() as mp:
