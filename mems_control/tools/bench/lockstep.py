@@ -44,8 +44,8 @@ class _TrivialWork:
 
     def __init__(self, session):
         sim, est, ctrl = session.plant.sim, session.estimator.est, session.controller.ctrl
-        n = sim.model.n
-        zeros = np.zeros(n)
+        zeros = np.zeros(sim.model.n)
+        estimate = np.zeros(len(session.estimator.state_names))   # with estimated parameters
 
         def step(u):
             sim.k += 1
@@ -57,7 +57,7 @@ class _TrivialWork:
             ctrl.last_setpoint = zeros
             return 0.0
         sim.step = step
-        est.step = lambda t, y, u: zeros
+        est.step = lambda t, y, u: estimate
         ctrl.compute = compute
 
 
