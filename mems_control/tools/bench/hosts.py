@@ -146,8 +146,12 @@ def _lockstep_once(bag, params_file, duration, seed, domain, prefix, node_env, t
 
 
 def complete(bag):
-    """Tell whether the bag holds a command for every measurement it holds."""
-    run = trajectory(bag)
+    """Tell whether the bag holds every loop topic and a command for every measurement."""
+    from mems_control.tools.bag_io import BagError
+    try:
+        run = trajectory(bag)
+    except BagError:            # a topic missing altogether
+        return False
     return run['t'].size > 0 and np.array_equal(np.round(run['t'] * 1e9).astype(np.int64),
                                                 run['meas_ns'])
 
