@@ -268,9 +268,10 @@ def test_late_estimate_of_a_live_estimator_is_waited_for_a_dead_one_goes_safe_at
     finally:
         estimator.destroy_node()
         rclpy.shutdown(context=ctx)
-    h.spin_until(lambda: any(s == 8 * TS for s, _ in d.commands))
+    h.spin_until(lambda: ctrl.watchdog.state == 'lost'
+                 and any(s == 8 * TS for s, _ in d.commands))
     assert d.commands[-1][0] == 8 * TS and d.commands[-1][1][0] == 0.0
-    assert ctrl.watchdog.safe and ctrl.watchdog.state == 'lost'
+    assert ctrl.watchdog.safe
     assert ctrl.watchdog.dead_entries >= 1
     h.spin_until(lambda: any(v['safe_state'] == 'True' and v['estimator_link'] == 'lost'
                              for _, _, v in d.status('controller')))
