@@ -7,8 +7,10 @@ Python thread is doing) or LOST (its liveliness lapsed, or it left the graph). W
 of the last estimate at the latest /clock, in sample periods, the safe state is entered when
 
 * LOST and a sample waiting for its estimate for more than `dead_wall_ns` of wall time (the
-  lease; since its /clock, or since the last estimate if that came later): dead, safe at
-  once, also between two ticks (`link` answers the latest sample). Without wall times
+  lease; since its /clock, or since the last estimate if that came later) while a newer
+  /clock has come (the plant went on without the answer: in lockstep only after its own
+  timeout, so a slow lockstep run never trips): dead, safe at once, also between two ticks
+  (`link` answers the latest sample). Without wall times
   (`dead_wall_ns` None): LOST and a > `periods`. A LOST link whose wait is shorter is held to
   `late_periods`, as an alive one;
 * ALIVE and a > `late_periods`: alive but silent for that long (stuck, or degraded and no
@@ -46,6 +48,7 @@ class Watchdog:
         self.configure(periods, mode, decay, late_periods)
         self.dead_wall_ns = dead_wall_ns   # None: no wall-time criterion
         self.waiting_since_ns = None       # wall time a sample began to wait for its estimate
+        self.waiting_ns = None             # ... and its stamp
         self.now_ns = None                 # wall time of the latest event
         self.safe = False
         self.entries = 0              # times the safe state was entered
@@ -98,7 +101,7 @@ class Watchdog:
     def _silent(self):
         """Tell whether a sample has waited for its estimate more than `dead_wall_ns`."""
         return (self.dead_wall_ns is not None and self.now_ns is not None
-                and self.waiting_since_ns is not None
+                and self.waiting_since_ns is not None and self.clock_ns > self.waiting_ns
                 and self.now_ns - self.waiting_since_ns > self.dead_wall_ns)
 
     def estimate(self, t_ns, now_ns=None):
@@ -110,6 +113,7 @@ class Watchdog:
         self.last_estimate_ns, self.now_ns = t_ns, now_ns
         newest = self.clock_ns is None or t_ns >= self.clock_ns
         self.waiting_since_ns = None if newest else now_ns
+        self.waiting_ns = None if newest else self.clock_ns
         answer = t_ns > self.answered_ns
         if not answer:
             self.superseded += 1
@@ -129,7 +133,7 @@ class Watchdog:
         self.clock_ns, self.period_ns, self.now_ns = t_ns, period_ns, now_ns
         if self.waiting_since_ns is None and (self.last_estimate_ns is None
                                               or t_ns > self.last_estimate_ns):
-            self.waiting_since_ns = now_ns
+            self.waiting_since_ns, self.waiting_ns = now_ns, t_ns
         age = self.age_periods(t_ns, period_ns)
         if age is not None and age > self.max_age_periods:
             self.max_age_periods = age

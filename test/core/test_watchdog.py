@@ -301,6 +301,21 @@ def test_lost_link_at_1khz_waits_for_the_lease_not_the_period_count():
     assert wd.answered_ns == 8 * TS and wd.dead_entries == 1
 
 
+def test_lockstep_waiting_sample_never_trips_until_the_plant_moves_on():
+    """Lockstep: the plant waits for the answer, no newer /clock: LOST and a long wait is no trip.
+
+    Only once the plant has gone on (its timeout: the next /clock) is the estimator dead.
+    """
+    wd = Watchdog(PassThrough(), periods=4, late_periods=50, dead_wall_ns=6 * MS)
+    wd.link(ALIVE, 0)
+    wd.clock(0, None, 0)
+    answered_at(wd, 0, 0.5, 1 * MS)
+    wd.clock(TS, TS, 2 * MS)                     # sample 1 waits (a slow estimator)
+    assert wd.link(LOST, 3 * MS) == (None, None)
+    assert wd.link(LOST, 900 * MS) == (None, None) and not wd.safe   # 0.9 s: no newer tick
+    assert wd.clock(2 * TS, TS, 1002 * MS) == (0.0, ENTERED)        # the plant went on
+
+
 def test_a_lapse_at_a_tick_of_a_slow_loop_is_no_trip():
     """LOST just after a tick whose estimate is on its way (wait < lease): no entry."""
     wd = Watchdog(PassThrough(), periods=4, late_periods=50, dead_wall_ns=8 * MS)
