@@ -185,8 +185,11 @@ def bench_kf_step(traj, n_steps=None):
     fast = loop_objects(params)[1]
     base = loop_objects(params)[1]
     e = params['estimator']['ros__parameters']
-    n, m = 4, len(e['measured'])
-    ekf = make_estimator('ekf', base.model, tuple(e['measured']), e['dt'],
+    # filterpy's EKF on the device's own states (the default filter also estimates the
+    # model's parameters: `n_states`)
+    model = getattr(base.model, 'base', base.model)
+    n, m = model.n, len(e['measured'])
+    ekf = make_estimator('ekf', model, tuple(e['measured']), e['dt'],
                          Q=diag_or_full('Q', e['Q'], n), R=diag_or_full('R', e['R'], m),
                          P0=diag_or_full('P0', e['P0'], n),
                          x0=e['initial_estimate'], substeps=e.get('substeps', 10))
@@ -214,7 +217,8 @@ def bench_kf_step(traj, n_steps=None):
     f, b, k = _stats_us(tf), _stats_us(tb), _stats_us(te)
     return {'steps': steps, 'hinf_kf': f, 'hinf_kf_generic_rk4': b, 'ekf_filterpy': k,
             'ratio_median': b['median_us'] / f['median_us'],
-            'max_abs_difference_fast_vs_generic': dx, 'theta': fast.theta}
+            'max_abs_difference_fast_vs_generic': dx, 'theta': fast.theta,
+            'n_states': int(fast.model.n), 'ekf_n_states': int(n)}
 
 
 def bench_compiled(traj, n_ticks=None):

@@ -121,7 +121,7 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
                 # as the launch files do: a plant that matched endpoints of an earlier run
                 # (DDS forgets them only at their lease's end) would run before the loop
                 # exists and measure nothing
-                limit = time.monotonic() + 120.0
+                limit = time.monotonic() + 300.0
                 while not all(stderr[n].ready.is_set() for n in stderr):
                     if time.monotonic() > limit or any(p.poll() is not None
                                                        for p in procs.values()):
