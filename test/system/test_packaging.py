@@ -40,7 +40,8 @@ EXEC_DEPENDS = {'rclpy', 'lifecycle_msgs', 'std_msgs', 'sensor_msgs', 'diagnosti
 # pip-only dependencies: package.xml names each in a comment
 PIP_ONLY = ('rosbags', 'mcap', 'filterpy', 'numba', 'dask')
 LAUNCH_FILES = ('device.launch.py', 'fleet.launch.py')
-EXECUTABLES = ('mems_plant', 'mems_estimator', 'mems_controller', 'mems')
+EXECUTABLES = ('mems_plant', 'mems_estimator', 'mems_controller', 'mems_recorder', 'mems_fleet',
+               'mems')
 COPY = ('package.xml', 'setup.py', 'setup.cfg', 'resource', 'config', 'launch', 'mems_sim',
         'mems_control')
 # rosdep keys of the imported modules that have one (a ROS package's key is its name)

@@ -3,7 +3,7 @@
 Each point runs the N plants in one process, the N estimators in a second and the N
 controllers in a third (`ros.fleet`, EventsExecutor), the plants realtime at `rate` Hz. Per
 device, from its plant's stats file: the ticks answered before the next tick (in time) and
-the sense→actuate latency; per process, from /proc (`realtime._proc_sample`): CPU over the
+the sense→actuate latency; per process, from /proc (`realtime.proc_sample`): CPU over the
 run and RSS. The plants start once every estimator and controller is built and spinning (a
 device whose loop ran while the others were still being built would count their start-up
 as late ticks); each point has its own namespaces (/p3_dev1 ...), so that no plant takes the
@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from mems_control.tools.bench.realtime import NODE_MODULES, _node_env, _proc_sample, _Stderr
+from mems_control.tools.bench.realtime import NODE_MODULES, loop_env, proc_sample, NodeStderr
 
 FLEET_SIZES = (1, 2, 4, 8, 16)
 FLEET_RATES = (100.0, 250.0)
@@ -85,7 +85,7 @@ def bench_fleet_point(devices, rate, seconds, layout='role', stagger=True, relia
     from mems_control.config.files import resolve_scenario
     from mems_control.ros.fleet import any_namespace_files
     domain = 150 + os.getpid() % 50 if domain is None else int(domain)
-    env = _node_env(domain)
+    env = loop_env(domain)
     tmp = tempfile.mkdtemp(prefix='mems_bench_fleet_')
     # the file's node sections for every namespace (what mems_fleet does with its own files)
     params_file = any_namespace_files(['--params-file', resolve_scenario(scenario)], tmp)[1]
@@ -99,7 +99,7 @@ def bench_fleet_point(devices, rate, seconds, layout='role', stagger=True, relia
                 if (role == 'plant') == (phase == 'plant'):
                     procs[name] = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL,
                                                    stderr=subprocess.PIPE, text=True)
-                    errs[name] = _Stderr(procs[name])
+                    errs[name] = NodeStderr(procs[name])
             limit = time.monotonic() + 180.0
             while not all(_ready(errs[n], layout, r) for r, n, _, _ in specs if n in procs):
                 if time.monotonic() > limit or any(p.poll() is not None
@@ -114,7 +114,7 @@ def bench_fleet_point(devices, rate, seconds, layout='role', stagger=True, relia
         while any(procs[n].poll() is None for n in plants) and time.monotonic() < limit:
             now = time.monotonic()
             for name, p in procs.items():
-                s = _proc_sample(p.pid)
+                s = proc_sample(p.pid)
                 if s is not None:
                     samples.setdefault(name, []).append((now, *s))
             time.sleep(sample_period)

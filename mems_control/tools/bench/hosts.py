@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 from mems_control.tools import netns
-from mems_control.tools.bench.realtime import NODE_MODULES, _node_env, bench_realtime
+from mems_control.tools.bench.realtime import NODE_MODULES, loop_env, bench_realtime
 
 HOST_OF = {'plant': 'a', 'estimator': 'b', 'controller': 'b', 'recorder': 'b'}
 MODULES = {**NODE_MODULES, 'recorder': 'mems_control.ros.recorder_node'}
@@ -110,7 +110,7 @@ def lockstep_run(bag, duration, seed, domain, scenario='vdp_duffing', node_prefi
 
 def _lockstep_once(bag, params_file, duration, seed, domain, prefix, node_env, timeout):
     """One recorded lockstep run: (stalled, {node: exit code}, {node: stderr})."""
-    env = _node_env(domain)
+    env = loop_env(domain)
     procs, logs = {}, {}
     t0 = time.monotonic()
     stalled = False

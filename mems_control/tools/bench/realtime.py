@@ -26,7 +26,7 @@ NODE_MODULES = {'plant': 'mems_control.ros.plant_node',
 READY_LINE = ' ready: '     # what a loop node logs once its topics exist (LoopNode.announce_ready)
 
 
-class _Stderr:
+class NodeStderr:
     """A node process's stderr, drained by a thread; `ready` is set at its ready line."""
 
     def __init__(self, proc):
@@ -47,7 +47,7 @@ class _Stderr:
         return ''.join(self.lines)
 
 
-def _proc_sample(pid):
+def proc_sample(pid):
     """(cpu seconds, rss kB) of a live process from /proc, or None."""
     try:
         with open(f'/proc/{pid}/stat', encoding='ascii') as fh:
@@ -60,7 +60,7 @@ def _proc_sample(pid):
     return (int(fields[11]) + int(fields[12])) / tick, rss
 
 
-def _node_env(domain):
+def loop_env(domain):
     """Return the node processes' environment.
 
     ROS domain `domain`, localhost discovery, one BLAS thread, this checkout first on
@@ -98,7 +98,7 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
     params_file = resolve_scenario(scenario)
     dt = 0.01
     duration = round(max(1, int(round(rate * seconds))) * dt, 9)
-    env = _node_env(domain)
+    env = loop_env(domain)
     tmp = tempfile.mkdtemp(prefix='mems_bench_')
     stats_path = os.path.join(tmp, 'plant_stats.json')
     common = ['-p', f'reliable:={"true" if reliable else "false"}',
@@ -133,7 +133,7 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
                  '--ros-args', '--params-file', params_file, *common, *extra[name]],
                 env={**env, **(node_env or {}).get(name, {})},
                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-            stderr[name] = _Stderr(procs[name])
+            stderr[name] = NodeStderr(procs[name])
         limit = time.monotonic() + 60.0 + 3.0 * seconds
         kill = None if kill_estimator_at is None or not listener else EstimatorKill(
             listener, time.monotonic(), kill_estimator_at)
@@ -142,13 +142,13 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
                 kill.poll(procs)
             now = time.monotonic()
             for name, p in procs.items():
-                s = _proc_sample(p.pid)
+                s = proc_sample(p.pid)
                 if s is not None:
                     samples.setdefault(name, []).append((now, *s))
             wait(sample_period)
         plant_rc = procs['plant'].poll()
         for name in ('estimator', 'controller'):
-            s = _proc_sample(procs[name].pid)
+            s = proc_sample(procs[name].pid)
             if s is not None:
                 samples.setdefault(name, []).append((time.monotonic(), *s))
         if listener:        # the plant's last status; one more (1 s period) from the others
