@@ -148,14 +148,16 @@ def _two_runs_on_one_domain(tmp_path, domain):
     for name, run in runs.items():
         assert 'Traceback' not in run.stderr, run.stderr
         folder = tmp_path / name
-        last = run.stderr.splitlines()[-1]
+        # the CLI's verdict is its last own line; the nodes may log after it as they close
+        last = ([ln for ln in run.stderr.splitlines() if ln.startswith('mems: ')] or [''])[-1]
         if codes[name] == 1 and last.startswith('mems: warning: '):
             # the other run's messages reached it before one of them saw the other: rejected,
             # and said (exit 1)
             assert 'may be wrong' in last and 'rejected inputs' in last, last
             assert json.loads((folder / 'metrics.json').read_text())['rejected_inputs'] > 0
         elif codes[name] == 1:
-            assert last.startswith('mems: error: ') and 'another publisher' in last, last
+            assert last.startswith('mems: error: ') and 'another publisher' in last, \
+                run.stderr[-3000:]
             assert f'ROS domain {domain}' in last, last
             assert not (folder / 'metrics.json').exists()
         else:
@@ -175,7 +177,8 @@ def test_ctrl_c_through_the_topics_closes_the_bag_and_exits_130(tmp_path):
     finally:
         run.kill()
     assert code == 130, run.stderr
-    assert 'Traceback' not in run.stderr and 'drawing figures ...' in run.stderr
+    assert 'Traceback' not in run.stderr, run.stderr[-6000:]
+    assert 'drawing figures ...' in run.stderr, run.stderr[-2000:]
     assert 'stop: interrupted' in stdout
     metrics = json.loads((out / 'metrics.json').read_text())
     assert metrics['stop_reason'] == 'interrupted' and metrics['signal'] == signal.SIGINT

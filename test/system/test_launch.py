@@ -28,6 +28,8 @@ REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 LAUNCH_DIR = os.path.join(REPO, 'launch')
 DURATION, DT = 2.0, 0.01
 TICKS = int(round(DURATION / DT))
+with open(os.path.join(REPO, 'config', 'vdp_duffing.yaml'), encoding='utf-8') as _fh:
+    SCENARIO_RHO = yaml.safe_load(_fh)['controller']['ros__parameters']['rho']
 WALL = 900.0        # wall bound of one launch (~10-30 s; a node took 160 s to start on a
 #                     2-core machine at load 16)
 LOOP_TOPICS = ('measurement', 'true_state', 'clock', 'voltage_command', 'state_estimate',
@@ -125,7 +127,7 @@ def check_device(status, ns):
         assert values.get('clock_resets', '0') == '0', (node, values)
     # the file's parameters reach the namespaced nodes (the defaults: θ 0, ρ would differ)
     assert status[f'{ns}/estimator'][1]['theta'] == '0.01'
-    assert status[f'{ns}/controller'][1]['rho'] == '6.0'
+    assert status[f'{ns}/controller'][1]['rho'] == str(float(SCENARIO_RHO))
     assert status[f'{ns}/controller'][1]['safe_entries'] == '0'
 
 

@@ -189,7 +189,9 @@ def test_replay_with_the_runs_parameters_reproduces_the_recorded_estimate(record
     section, source = estimator_section(run)
     assert 'params.yaml' in source
     est, names, measured, output = build_estimator(section)
-    assert names == run.names
+    # the device's states first, then what the default filter estimates beyond them (its
+    # model's parameters)
+    assert names[:len(run.names)] == run.names
     result = replay(run, est, measured, names, output)
     s = score(run, result)
     assert s['steps'] == len(run.meas_ns) and result['failures'] == 0
