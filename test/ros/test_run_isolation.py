@@ -38,10 +38,15 @@ class Run:
     def __init__(self, *args, env=None):
         self.proc = subprocess.Popen([*CLI, *args], stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, text=True, env=env)
-        self.err = []
+        self.err, self.out = [], []
         self.progress = threading.Event()
+        # each stream has its own reader (communicate() would race the stderr reader for
+        # the last lines)
         self.reader = threading.Thread(target=self._read, daemon=True)
         self.reader.start()
+        self.out_reader = threading.Thread(target=lambda: self.out.extend(self.proc.stdout),
+                                           daemon=True)
+        self.out_reader.start()
 
     def _read(self):
         for line in self.proc.stderr:
@@ -58,12 +63,13 @@ class Run:
     def finish(self, timeout=BOUND):
         """Wait for the exit; return (exit status, stdout)."""
         try:
-            out, _ = self.proc.communicate(timeout=timeout)
+            self.proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
             self.kill()
             raise
         self.reader.join(10)
-        return self.proc.returncode, out
+        self.out_reader.join(10)
+        return self.proc.returncode, ''.join(self.out)
 
     def kill(self):
         """Kill the process if it still runs."""
