@@ -18,6 +18,7 @@ from mems_control.numerics.controllers.command_guard import SAFE_MODES
 from mems_control.numerics.controllers.hinf import METHODS, HInfController
 from mems_control.numerics.setpoints import REFERENCE_KINDS, FlatSetpoint, Reference
 from mems_control.numerics.weights import weight_matrix
+from mems_sim.jit import load_kernels
 from mems_sim.models import MODELS
 
 
@@ -133,9 +134,11 @@ def check_rho(ctrl, v, Q=None, model=None):
 def controller_from_values(model_name, v):
     """Return the controller of a full set of controller values (ValueError if invalid).
 
-    The node builds it so at start-up, and so does `mems run --offline`; an H∞ controller
-    whose ρ is below ρ_min at the initial operating point is refused (`check_rho`).
+    The node builds it so at start-up, and so does `mems run --offline`, the compiled kernels
+    loaded first (`load_kernels`); an H∞ controller whose ρ is below ρ_min at the initial
+    operating point is refused (`check_rho`).
     """
+    load_kernels()
     if v['method'] == 'adaptive_fuzzy':
         return actuator_methods.build_controller(v)
     model = model_from_values(model_name, v)

@@ -11,6 +11,7 @@ from mems_control.config.schema import ConfigError, Param
 from mems_control.numerics.estimators import ESTIMATORS, make_estimator
 from mems_control.numerics.estimators.augmented import AugmentedModel, is_force
 from mems_control.numerics.weights import weight_matrix
+from mems_sim.jit import load_kernels
 from mems_sim.models import MODELS
 
 
@@ -167,8 +168,10 @@ def check_method(model_name, method):
 def estimator_from_values(model_name, v):
     """Return the estimator of a full set of estimator values (ValueError if invalid).
 
-    The node builds it so at start-up, and so does `mems run --offline`.
+    The node builds it so at start-up, and so does `mems run --offline`; the compiled kernels
+    are loaded first (`load_kernels`), so that no tick pays it.
     """
+    load_kernels()
     if v['method'] not in FILTERS:
         return actuator_methods.build_observer(v)
     model, Q, R, W, P0, x0 = augmented_filter_values(model_from_values(model_name, v), v)

@@ -1,6 +1,7 @@
 """The plant's parameter schema and the simulator built from its values."""
 from mems_control.config.models import loop_io_specs, model_from_values, model_param_specs
 from mems_control.config.schema import Param
+from mems_sim.jit import load_kernels
 from mems_sim.models import MODELS
 from mems_sim.simulator import PlantSimulator
 
@@ -72,8 +73,10 @@ def plant_model(model_name, v):
 def simulator_from_values(model_name, v):
     """Return the `PlantSimulator` of a full set of plant values (ValueError if invalid).
 
-    The node builds it so at start-up, and so does `mems run --offline`.
+    The node builds it so at start-up, and so does `mems run --offline`; the compiled kernels
+    are loaded first (`load_kernels`), so that no tick pays it.
     """
+    load_kernels()
     model = plant_model(model_name, v)
     return PlantSimulator(model, v['initial_state'], v['dt'], v['substeps'], v['measured'],
                           v['sigma_w'], v['sigma_v'], v['dropout'], v['seed'],

@@ -1,7 +1,7 @@
 """Whether the compiled kernels are in numba's cache, known without importing numba.
 
-The kernels (`mems_sim.jit.kernel`, `compose`) are compiled when their module is imported,
-~30 s on a first run, then loaded from numba's cache. `cold_sources` reads the cache's index
+The kernels (`mems_sim.jit.kernel`, `compose`) are compiled at their first use (the loop's
+builders load them all), ~30 s on a first run, then loaded from numba's cache. `cold_sources` reads the cache's index
 files as numba does (`numba.core.caching`): an index beside the source (``__pycache__``), in
 ``NUMBA_CACHE_DIR`` or in the user's cache, written by this numba version for this source
 text (its SHA-256). A source file with no such index will be compiled.
@@ -97,7 +97,7 @@ def cold_sources():
 
 
 def announce_compilation(stream=None):
-    """Say once, before the kernels' modules are imported, that they will be compiled."""
+    """Say once, before the kernels are loaded, that they will be compiled."""
     try:
         cold = cold_sources()
     except OSError:

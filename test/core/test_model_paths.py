@@ -194,10 +194,26 @@ def test_input_matrix_is_df_du(case):
 @needs_numba
 def test_a_process_start_loads_the_rk4_kernels_from_the_cache():
     """The compiled kernels' cache keys are stable: a new process loads, not compiles."""
-    import mems_sim.models.equations  # noqa: F401  (compiled and cached by now)
+    from mems_sim.models import equations
+    jit.load_kernels()                    # compiled and cached by now
+    assert isinstance(equations.vdp_duffing_rk4, jit.Kernel)
     code = ('import mems_sim.models.equations as e; '
-            'print([dict(k.stats.cache_hits) != {} for k in (e.vdp_duffing_rk4, '
+            'print([dict(k.compiled().stats.cache_hits) != {} for k in (e.vdp_duffing_rk4, '
             'e.microactuator_rk4)])')
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                          timeout=120, check=True).stdout.strip()
     assert out == '[True, True]', out
+
+
+@needs_numba
+def test_importing_the_kernels_or_the_configuration_loads_no_numba():
+    """Importing loads no numba: a kernel's first call or a build does."""
+    code = ('import sys, mems_control.config.factories, mems_control.tools.cli.run; '
+            'a = "numba" in sys.modules; '
+            'import mems_sim.models.equations as e, numpy as np; '
+            'x, ok = e.microactuator_rk4(0.0, np.array([0.2, 0.0, 0.5]), 0.5, 1e-3, 1, '
+            'np.zeros(3), False, (1.0, 1.0), False); '
+            'print(a, "numba" in sys.modules, ok)')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.stdout.split() == ['False', 'True', 'True'], out.stderr[-2000:]
