@@ -69,6 +69,17 @@ def node_env(ros_domain):
 
 
 @pytest.fixture(scope='session')
+def run_launch():
+    """Run a launch file of launch/ to its end: ({process: exit code}, wall limit hit).
+
+    Arguments: the file's name, its launch arguments, the wall bound, `key` of the exit codes.
+    """
+    def run(name, arguments, wall, key='node_name'):
+        return proc_helpers.run_launch(os.path.join(REPO, 'launch', name), arguments, wall, key)
+    return run
+
+
+@pytest.fixture(scope='session')
 def ros_args():
     """Build a node's `--ros-args ...` (arguments: params_file, params, remaps)."""
     return proc_helpers.ros_args

@@ -183,3 +183,35 @@ class NodeProcesses:
     def __exit__(self, *exc):
         """Close every process."""
         self.close()
+
+
+def run_launch(path, arguments, wall, key='node_name'):
+    """Run the launch file `path` to its end: ({process: exit code}, wall limit hit).
+
+    Exit codes are collected with OnProcessExit (LaunchService.run() returns 0 even when a
+    process fails), keyed by the action's `key` ('node_name' for Node actions, 'name' for
+    processes); a Shutdown after `wall` seconds ends a launch that hangs.
+    """
+    import launch
+    from launch.actions import (IncludeLaunchDescription, OpaqueFunction, RegisterEventHandler,
+                                Shutdown, TimerAction)
+    from launch.event_handlers import OnProcessExit
+    from launch.launch_description_sources import PythonLaunchDescriptionSource
+    codes, over = {}, []
+
+    def on_exit(event, _context):
+        codes[getattr(event.action, key)] = event.returncode
+
+    description = launch.LaunchDescription([
+        RegisterEventHandler(OnProcessExit(on_exit=on_exit)),
+        IncludeLaunchDescription(PythonLaunchDescriptionSource(path),
+                                 launch_arguments={'runner': 'python', **arguments}.items()),
+        TimerAction(period=wall, actions=[
+            OpaqueFunction(function=lambda _context: over.append(True) or []),
+            Shutdown(reason='wall limit')]),
+    ])
+    service = launch.LaunchService(argv=[])
+    service.include_launch_description(description)
+    if service.run() != 0:
+        raise RuntimeError(f'the launch service of {path} failed')
+    return codes, bool(over)

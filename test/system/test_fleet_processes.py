@@ -10,7 +10,6 @@ import yaml
 from mems_control.tools.bag_io import read_messages, read_run
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-LAUNCH_DIR = os.path.join(REPO, 'launch')
 DURATION, DT = 2.0, 0.01
 TICKS = int(round(DURATION / DT))
 WALL = 900.0        # wall bound of one launch (~20-60 s; far more on a loaded 2-core machine)
@@ -44,39 +43,13 @@ def test_bad_use_is_one_line_and_exit_2(args, says, tmp_path):
 try:
     import launch
     import launch_ros  # noqa: F401
-    from launch.actions import (IncludeLaunchDescription, OpaqueFunction, RegisterEventHandler,
-                                Shutdown, TimerAction)
-    from launch.event_handlers import OnProcessExit
-    from launch.launch_description_sources import PythonLaunchDescriptionSource
 except ImportError as exc:     # the refusal tests above still run
     launch = None
     LAUNCH_MISSING = f'the ROS 2 launch libraries cannot be imported ({exc})'
 
 
-def run_launch(name, arguments):
-    """Run launch/`name` to its end: ({process name: exit code}, wall limit hit)."""
-    codes, over = {}, []
-
-    def on_exit(event, _context):
-        codes[event.action.name] = event.returncode
-
-    description = launch.LaunchDescription([
-        RegisterEventHandler(OnProcessExit(on_exit=on_exit)),
-        IncludeLaunchDescription(
-            PythonLaunchDescriptionSource(os.path.join(LAUNCH_DIR, name)),
-            launch_arguments={'runner': 'python', **arguments}.items()),
-        TimerAction(period=WALL, actions=[
-            OpaqueFunction(function=lambda _context: over.append(True) or []),
-            Shutdown(reason='wall limit')]),
-    ])
-    service = launch.LaunchService(argv=[])
-    service.include_launch_description(description)
-    assert service.run() == 0
-    return codes, bool(over)
-
-
 @pytest.fixture(scope='module')
-def launched(tmp_path_factory, ros_domain):
+def launched(tmp_path_factory, ros_domain, run_launch):
     """Launch the fleet of 2 devices, one process per role, and the solo device; record both."""
     if launch is None:
         pytest.skip(LAUNCH_MISSING)
@@ -100,9 +73,9 @@ def launched(tmp_path_factory, ros_domain):
         common = {'params_file': str(path), 'duration': str(DURATION), 'record': 'true',
                   'shutdown_grace': '10.0'}
         fleet = run_launch('fleet.launch.py', {**common, 'devices': '2', 'process_per': 'role',
-                                               'bag': str(tmp / 'fleet')})
+                                               'bag': str(tmp / 'fleet')}, WALL, key='name')
         solo = run_launch('device.launch.py', {**common, 'namespace': 'solo',
-                                               'bag': str(tmp / 'solo')})
+                                               'bag': str(tmp / 'solo')}, WALL, key='name')
     return fleet, solo, tmp
 
 

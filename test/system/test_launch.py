@@ -12,12 +12,8 @@ import pytest
 import yaml
 
 try:
-    import launch
+    import launch  # noqa: F401
     import launch_ros  # noqa: F401
-    from launch.actions import (IncludeLaunchDescription, OpaqueFunction, RegisterEventHandler,
-                                Shutdown, TimerAction)
-    from launch.event_handlers import OnProcessExit
-    from launch.launch_description_sources import PythonLaunchDescriptionSource
 except ImportError as exc:     # a plain venv (or the unrelated `launch` 0.1 of the index)
     pytest.skip(f'the ROS 2 launch libraries cannot be imported ({exc}): install the launch '
                 'and launch_ros wheels as .ci/run does', allow_module_level=True)
@@ -25,7 +21,6 @@ except ImportError as exc:     # a plain venv (or the unrelated `launch` 0.1 of 
 from mems_control.tools.bag_io import bag_metrics, read_messages, read_run
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-LAUNCH_DIR = os.path.join(REPO, 'launch')
 DURATION, DT = 2.0, 0.01
 TICKS = int(round(DURATION / DT))
 with open(os.path.join(REPO, 'config', 'vdp_duffing.yaml'), encoding='utf-8') as _fh:
@@ -35,28 +30,6 @@ WALL = 900.0        # wall bound of one launch (~10-30 s; a node took 160 s to s
 LOOP_TOPICS = ('measurement', 'true_state', 'clock', 'voltage_command', 'state_estimate',
                'setpoint')
 NODES = ('plant', 'estimator', 'controller', 'recorder')
-
-
-def run_launch(name, arguments):
-    """Run launch/`name` with `arguments` to its end: (exit codes by node, wall limit hit)."""
-    codes, over = {}, []
-
-    def on_exit(event, _context):
-        codes[event.action.node_name] = event.returncode
-
-    description = launch.LaunchDescription([
-        RegisterEventHandler(OnProcessExit(on_exit=on_exit)),
-        IncludeLaunchDescription(
-            PythonLaunchDescriptionSource(os.path.join(LAUNCH_DIR, name)),
-            launch_arguments={'runner': 'python', **arguments}.items()),
-        TimerAction(period=WALL, actions=[
-            OpaqueFunction(function=lambda _context: over.append(True) or []),
-            Shutdown(reason='wall limit')]),
-    ])
-    service = launch.LaunchService(argv=[])
-    service.include_launch_description(description)
-    assert service.run() == 0
-    return codes, bool(over)
 
 
 @pytest.fixture(scope='module')
@@ -81,20 +54,20 @@ def params_file(tmp_path_factory):
 
 
 @pytest.fixture(scope='module')
-def solo(launch_env, params_file, tmp_path_factory):
+def solo(launch_env, params_file, tmp_path_factory, run_launch):
     bag = tmp_path_factory.mktemp('solo') / 'bag'
     codes, over = run_launch('device.launch.py', {
         'namespace': 'solo', 'params_file': params_file, 'duration': str(DURATION),
-        'record': 'true', 'bag': str(bag)})
+        'record': 'true', 'bag': str(bag)}, WALL)
     return codes, over, bag
 
 
 @pytest.fixture(scope='module')
-def fleet(launch_env, params_file, tmp_path_factory):
+def fleet(launch_env, params_file, tmp_path_factory, run_launch):
     root = tmp_path_factory.mktemp('fleet')
     codes, over = run_launch('fleet.launch.py', {
         'devices': '2', 'params_file': params_file, 'duration': str(DURATION),
-        'record': 'true', 'bag': str(root)})
+        'record': 'true', 'bag': str(root)}, WALL)
     return codes, over, root
 
 

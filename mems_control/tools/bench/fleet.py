@@ -102,11 +102,14 @@ def bench_fleet_point(devices, rate, seconds, layout='role', stagger=True, relia
                     errs[name] = NodeStderr(procs[name])
             limit = time.monotonic() + 180.0
             while not all(_ready(errs[n], layout, r) for r, n, _, _ in specs if n in procs):
-                if time.monotonic() > limit or any(p.poll() is not None
-                                                   for p in procs.values()):
-                    raise RuntimeError(f'fleet of {devices}: a process did not start: '
-                                       + '; '.join(f'{n}: {errs[n].text(0.1)[-300:]!r}'
-                                                   for n in procs))
+                ended = {n: p.poll() for n, p in procs.items() if p.poll() is not None}
+                if ended or time.monotonic() > limit:
+                    late = [n for r, n, _, _ in specs if n in procs and n not in ended
+                            and not _ready(errs[n], layout, r)]
+                    raise RuntimeError(
+                        f'fleet of {devices}: not every process was ready at once (the devices '
+                        f'would not run together): ended before that {ended}, not ready {late}: '
+                        + '; '.join(f'{n}: {errs[n].text(0.1)[-300:]!r}' for n in procs))
                 time.sleep(0.05)
         started = time.monotonic()
         plants = [n for r, n, _, _ in specs if r == 'plant']
