@@ -14,7 +14,6 @@ processes, and four devices).
 """
 import json
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -23,7 +22,8 @@ import time
 
 import numpy as np
 
-from mems_control.tools.bench.realtime import NODE_MODULES, loop_env, proc_sample, NodeStderr
+from mems_control.tools.bench.realtime import (NODE_MODULES, NodeStderr, loop_env, proc_sample,
+                                               stop_processes)
 
 FLEET_SIZES = (1, 2, 4, 8, 16)
 FLEET_RATES = (100.0, 250.0)
@@ -123,15 +123,7 @@ def bench_fleet_point(devices, rate, seconds, layout='role', stagger=True, relia
             time.sleep(sample_period)
         codes = {n: procs[n].poll() for n in plants}
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for p in procs.values():
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop_processes(procs.values(), 20.0)
     stats = []
     for _, name, _, files in specs:
         for path in files:

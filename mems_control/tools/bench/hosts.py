@@ -10,7 +10,6 @@ recorded by a recorder node, the bags' trajectories compared).
 """
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import tempfile
@@ -19,7 +18,8 @@ import time
 import numpy as np
 
 from mems_control.tools import netns
-from mems_control.tools.bench.realtime import NODE_MODULES, loop_env, bench_realtime
+from mems_control.tools.bench.realtime import (NODE_MODULES, bench_realtime, loop_env,
+                                               stop_processes)
 
 HOST_OF = {'plant': 'a', 'estimator': 'b', 'controller': 'b', 'recorder': 'b'}
 MODULES = {**NODE_MODULES, 'recorder': 'mems_control.ros.recorder_node'}
@@ -128,15 +128,7 @@ def _lockstep_once(bag, params_file, duration, seed, domain, prefix, node_env, t
                 break
             time.sleep(0.2)
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for p in procs.values():
-            try:
-                p.wait(timeout=20.0)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop_processes(procs.values(), 20.0)
     tails = {}
     for node, fh in logs.items():
         fh.seek(0)

@@ -47,6 +47,20 @@ class NodeStderr:
         return ''.join(self.lines)
 
 
+def stop_processes(procs, timeout):
+    """SIGINT each live process of `procs` (an iterable), wait up to `timeout` s each, kill."""
+    procs = list(procs)
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    for p in procs:
+        try:
+            p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
 def proc_sample(pid):
     """(cpu seconds, rss kB) of a live process from /proc, or None."""
     try:
@@ -156,15 +170,7 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
     finally:
         if listener:
             listener.close()
-        for p in procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for name, p in procs.items():
-            try:
-                p.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop_processes(procs.values(), 15.0)
         errors = {name: err.text() for name, err in stderr.items()}
     if plant_rc != 0 or not os.path.exists(stats_path):
         raise RuntimeError(f'realtime run at {rate} Hz failed (plant exit {plant_rc}): '
