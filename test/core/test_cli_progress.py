@@ -122,17 +122,23 @@ def test_ctrl_c_of_an_offline_run_writes_what_ran_and_exits_130(tmp_path):
             err.append(line)
             if line.startswith('progress'):
                 first.set()
-    reader = threading.Thread(target=read_stderr, daemon=True)
-    reader.start()
+    # each pipe read by its own thread (communicate() would race this reader for stderr)
+    outs = []
+    readers = [threading.Thread(target=read_stderr, daemon=True),
+               threading.Thread(target=lambda: outs.append(proc.stdout.read()), daemon=True)]
+    for reader in readers:
+        reader.start()
     try:
         assert first.wait(600), ''.join(err)          # a generous bound on the condition
         proc.send_signal(signal.SIGINT)
-        stdout, _ = proc.communicate(timeout=600)
+        proc.wait(timeout=600)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    reader.join(10)
+    for reader in readers:
+        reader.join(60)
+    stdout = ''.join(outs)
     assert proc.returncode == 130, ''.join(err)
     assert 'Traceback' not in ''.join(err)
     metrics = json.loads((out / 'metrics.json').read_text())
