@@ -50,6 +50,21 @@ def test_refused_run_arguments_are_one_line_and_exit_2(tmp_path, args, words):
     assert not (tmp_path / 'run').exists(), 'nothing is written for a refused run'
 
 
+@pytest.mark.parametrize('args', [['--set', 'controller.rho=abc'], ['--set', 'plant.dt=0'],
+                                  ['--set', 'controller.nonexistent=1', '--offline']])
+def test_a_refused_configuration_builds_nothing(tmp_path, args):
+    """A value refused by the configuration check loads neither numba nor rclpy (fast)."""
+    code = ('import runpy, sys\n'
+            f'sys.argv = ["mems", "run", "vdp_duffing", *{args!r}]\n'
+            'try:\n'
+            '    runpy.run_module("mems_control.tools.cli.main", run_name="__main__")\n'
+            'except SystemExit as exc:\n'
+            '    print(exc.code, "numba" in sys.modules, "rclpy" in sys.modules)\n')
+    proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          cwd=tmp_path, timeout=300)
+    assert proc.stdout.split() == ['2', 'False', 'False'], proc.stdout + proc.stderr
+
+
 def test_refused_out_scenario_and_yaml(tmp_path):
     taken = tmp_path / 'a_file'
     taken.write_text('x')
