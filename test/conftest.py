@@ -20,6 +20,19 @@ REPO = str(TEST_DIR.parent)
 FOLDER_MARKERS = {'ros': 'ros', 'system': 'system'}
 
 
+def pytest_sessionstart(session):
+    """Load every compiled kernel once (a fresh clone: compile and cache them, ~30-90 s).
+
+    As on a machine that ran the project before: the node processes and CLI runs the tests
+    start load the kernels from numba's cache, and say nothing of compiling
+    (test_cli_progress tests that announcement on its own).
+    """
+    import mems_control.config.factories  # noqa: F401  (the kernels' modules ...)
+    import mems_control.numerics.estimators.hinf_kf  # noqa: F401  (... and the filter's)
+    from mems_sim import jit
+    jit.load_kernels()
+
+
 def pytest_collection_modifyitems(config, items):
     """Mark every test by its folder: test/ros → `ros`, test/system → `system`."""
     for item in items:

@@ -134,19 +134,21 @@ def check_rho(ctrl, v, Q=None, model=None):
 def controller_from_values(model_name, v):
     """Return the controller of a full set of controller values (ValueError if invalid).
 
-    The node builds it so at start-up, and so does `mems run --offline`, the compiled kernels
-    loaded first (`load_kernels`); an H∞ controller whose ρ is below ρ_min at the initial
-    operating point is refused (`check_rho`).
+    The node builds it so at start-up, and so does `mems run --offline`, then loads the
+    compiled kernels (`load_kernels`: no tick pays it); an H∞ controller whose ρ is below
+    ρ_min at the initial operating point is refused (`check_rho`).
     """
-    load_kernels()
     if v['method'] == 'adaptive_fuzzy':
-        return actuator_methods.build_controller(v)
+        ctrl = actuator_methods.build_controller(v)
+        load_kernels()
+        return ctrl
     model = model_from_values(model_name, v)
     ctrl = HInfController(model, FlatSetpoint(model, reference_from_values(v)),
                           weight_matrix('Q', v['Q'], model.n), v['r'], v['rho'],
                           v['method'], v['feedforward'], v['u_max'], v['ff_gate'],
                           slew_rate=v['slew_rate'], estimated=extra_names(v['estimated']))
     check_rho(ctrl, v)
+    load_kernels()
     return ctrl
 
 

@@ -168,13 +168,15 @@ def check_method(model_name, method):
 def estimator_from_values(model_name, v):
     """Return the estimator of a full set of estimator values (ValueError if invalid).
 
-    The node builds it so at start-up, and so does `mems run --offline`; the compiled kernels
-    are loaded first (`load_kernels`), so that no tick pays it.
+    The node builds it so at start-up, and so does `mems run --offline`; then the compiled
+    kernels are loaded (`load_kernels`), so that no tick pays it.
     """
-    load_kernels()
     if v['method'] not in FILTERS:
-        return actuator_methods.build_observer(v)
-    model, Q, R, W, P0, x0 = augmented_filter_values(model_from_values(model_name, v), v)
-    return make_estimator(
-        v['method'], model, tuple(v['measured']), v['dt'], Q=Q, R=R, W=W,
-        theta=v['theta'], P0=P0, x0=x0, substeps=v['substeps'])
+        est = actuator_methods.build_observer(v)
+    else:
+        model, Q, R, W, P0, x0 = augmented_filter_values(model_from_values(model_name, v), v)
+        est = make_estimator(
+            v['method'], model, tuple(v['measured']), v['dt'], Q=Q, R=R, W=W,
+            theta=v['theta'], P0=P0, x0=x0, substeps=v['substeps'])
+    load_kernels()
+    return est

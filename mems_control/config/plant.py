@@ -73,11 +73,12 @@ def plant_model(model_name, v):
 def simulator_from_values(model_name, v):
     """Return the `PlantSimulator` of a full set of plant values (ValueError if invalid).
 
-    The node builds it so at start-up, and so does `mems run --offline`; the compiled kernels
-    are loaded first (`load_kernels`), so that no tick pays it.
+    The node builds it so at start-up, and so does `mems run --offline`; then the compiled
+    kernels are loaded (`load_kernels`), so that no tick pays it.
     """
-    load_kernels()
     model = plant_model(model_name, v)
-    return PlantSimulator(model, v['initial_state'], v['dt'], v['substeps'], v['measured'],
-                          v['sigma_w'], v['sigma_v'], v['dropout'], v['seed'],
-                          v['disturbance_bias'])
+    sim = PlantSimulator(model, v['initial_state'], v['dt'], v['substeps'], v['measured'],
+                         v['sigma_w'], v['sigma_v'], v['dropout'], v['seed'],
+                         v['disturbance_bias'])
+    load_kernels()
+    return sim

@@ -113,12 +113,14 @@ def checked_params(args):
     """Return the run's merged parameters, checked as the nodes will check them.
 
     ValueError or ConfigError (one line each) for an unknown scenario, malformed YAML, a bad
-    --set or a value a node refuses; nothing is built but the loop's plain objects.
+    --set or a value a node refuses; nothing is built but the loop's plain objects, and only
+    once every value passed the nodes' checks (the builds load, maybe compile, the kernels).
     """
+    params = prepare_params(args.scenario, args.duration, args.realtime, args.set)
+    from mems_control.config.factories import loop_objects, loop_values
+    loop_values(params)
     from mems_control.tools.kernel_cache import announce_compilation
     announce_compilation()
-    params = prepare_params(args.scenario, args.duration, args.realtime, args.set)
-    from mems_control.config.factories import loop_objects
     loop_objects(params)
     return params
 
