@@ -13,6 +13,7 @@ controller:
     gamma_f: 2000.0
     gamma_g: 200.0
     gamma_t: 0.0
+    sigma_f: 0.0
     normalized_laws: false
     static_feedforward: false
 /**:

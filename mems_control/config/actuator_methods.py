@@ -3,7 +3,7 @@
 The methods are `flatness_observer` (6.43–6.44) and `adaptive_fuzzy` (6.32–6.67).
 
 These specs are the one place of the microactuator loop's defaults (one configuration for
-the whole acceptance grid ζ ∈ {0.1, 1, 3} × r_e ∈ {1, 3}); `config.actuator_cases` and
+the whole grid ζ, r_e ∈ {0.1, 0.3, 1, 2, 3}); `config.actuator_cases` and
 config/microactuator.yaml derive from them. Both nodes build their own `ReferenceFilter` from
 the same `staircase.*` parameters and use the same gains from `K_poles`/`Ko_poles` (the
 observer needs the controller's nominal chain input, see
@@ -12,16 +12,12 @@ nodes' sections. The controller never receives ζ or r_e.
 
 How the defaults were derived (`loop.actuator_loop.linearized_closed_loop` is the tool):
 linearize the whole loop — plant (6.25) at an equilibrium x_eq, observer (6.43), −Kᵀê, u_a and
-f̂ as an integrator of ẽ1 with gain γ_f|p_1n|‖φ‖² — with ĝ frozen. The loop gain g/ĝ is the
-critical quantity: too small and the unstable beyond-pull-in plant (∂(f + g u)/∂y > 0 for
-x > 1/3) and the plant's own damping leave a slow integral mode (the chapter-like K, K_o poles
-at −2, −5 give a slowest eigenvalue ≈ −0.02 at ĝ = 0.5, ζ = 3, r_e = 3, x = 0.5: slow
-oscillations, steady RMS up to 2.7e-2); too large and a fast oscillation appears (ζ = 0.1,
-r_e = 1, x = 0.7), the command then chatters between 0 and its peak. Over ζ ∈ {0.1, 1, 3},
-r_e ∈ {1, 3}, x_eq ∈ [0.05, 0.9], K poles at −4, K_o poles at −10 and γ_f = 2000 give the
-widest window, ĝ ∈ [0.33, 1.4] stable, best near ĝ = 0.35–0.5 (slowest eigenvalue ≈ −0.25
-over the grid's operating points); ĝ0 = 0.35. r = 0.1, ρ = 1, γ_g = 200, the fuzzy partition
-and g_min = 0.02 are the prototype's values.
+f̂ as a leaky integrator of ẽ1 and e_y — with ĝ frozen, over ζ, r_e ∈ {0.1, 0.3, 1, 2, 3} and
+x_eq ∈ {0.2, 0.35, 0.5, 0.7}: K/K_o poles −3/−50, ĝ = θ_g0 = 1.05 (γ_g = 0),
+γ_f|p_1n| = 3000, γ_t = 4 and the leak σ_f = 0.3 give every eigenvalue ≤ −0.17. The leak
+brings f̂ back to 0, its value at rest (u_s holds every equilibrium), so that the lag of a
+start from rest is not paid back as overshoot. docs/models.md section 2.5 has the reasoning;
+the chapter's form (config/microactuator_chapter.yaml) sets γ_t = σ_f = 0.
 """
 from mems_control.config.schema import Param
 from mems_control.numerics.controllers.adaptive_fuzzy import AdaptiveFuzzyController
@@ -94,7 +90,7 @@ def update_observer(obs, v):
 _TUNABLE = ('r', 'rho', 'Q1', 'Q2', 'gamma_f', 'gamma_g', 'm_theta_f', 'm_theta_g', 'g_min',
             'u_max', 'contact_guard', 'use_ub', 'literal_signs', 'freeze_on_saturation',
             'max_adapt_dt', 'slew_rate', 'gamma_t', 'normalized_laws',
-            'static_feedforward')     # slew_rate: the controller node's guard_params
+            'static_feedforward', 'sigma_f')     # slew_rate: the controller node's guard_params
 
 
 def controller_specs():
@@ -128,6 +124,8 @@ def controller_specs():
               lo_open=True),
         Param('gamma_t', 4.0, 'Gain of the tracking error y − y_d in the f-law (integral '
               'action; 0: the chapter).', lo=0.0),
+        Param('sigma_f', 0.3, 'Leak σ of the f-law, θ̇_f −= σ θ_f (σ-modification; 0: the '
+              'chapter).', lo=0.0),
         Param('static_feedforward', True, 'Add the static voltage u_s(y_d) of the normalized '
               'model (independent of ζ, r_e) to the command.', 'bool'),
         Param('normalized_laws', True, 'Divide the laws by ‖φ‖² (ḟ̂ = γ_f w ẽ1 + γ_t e_y).',

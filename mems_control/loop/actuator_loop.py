@@ -78,10 +78,9 @@ def linearized_closed_loop(zeta, r_e, x_eq, g_hat, cfg):
     plant state δz (3), observer ẑ − z_d (3), f̂ (1); z_d constant. The plant is
     δy‴ = a·δz + g0 δu with a = ∂f/∂z + u0 ∂g/∂z of (6.26)–(6.27) at (x_eq, 0, 0) and the
     static voltage u0; the controller u = (1/ĝ)(−f̂ − Kᵀê − (1/r)|p_1n| ẽ1) and
-    f̂' = γ_f |p_1n| ‖φ‖² ẽ1 + γ_t ‖φ‖² e_y, φ = φ(x_eq, 0, 0) (the f-law projected on the
-    local φ; ‖φ‖² → 1 with `normalized_laws`; the static feed-forward is constant there and
-    drops out); `cfg` is a
-    configuration as `config.actuator_cases.DEFAULTS`.
+    f̂' = γ_f |p_1n| ‖φ‖² ẽ1 + γ_t ‖φ‖² e_y − σ_f f̂, φ = φ(x_eq, 0, 0) (the f-law projected
+    on the local φ; ‖φ‖² → 1 with `normalized_laws`; the static feed-forward is constant there
+    and drops out); `cfg` is a configuration as `config.actuator_cases.DEFAULTS`.
     """
     c = cfg['controller']
     K = feedback_gain(cfg['gains']['K_poles'])
@@ -112,5 +111,5 @@ def linearized_closed_loop(zeta, r_e, x_eq, g_hat, cfg):
     M[2, :] += g0 * ucoef
     M[3:6, 3:6] = A_CHAIN - np.outer(B_CHAIN, K) - np.outer(K_o, C_CHAIN)
     M[3:6, 0] += K_o
-    M[6, 0], M[6, 3] = k_i + k_t, -k_i
+    M[6, 0], M[6, 3], M[6, 6] = k_i + k_t, -k_i, -c.get('sigma_f', 0.0)
     return np.linalg.eigvals(M)

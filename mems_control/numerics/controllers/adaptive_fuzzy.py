@@ -30,10 +30,10 @@ Control law (per tick t, sample period Δt)
     u  = (1/ĝ)[y_d‴ − f̂ − Kᵀê + u_c],  u_c = u_a + u_b                            (6.39)
     θ̇_f = +γ1 |p_1n| ẽ1 φ,   θ̇_g = +γ2 |p_1n| ẽ1 φ u                      (6.66)–(6.67)
 
-Two additions (off in the chapter's form, on in the default, see "Robust form" below):
+Additions (off in the chapter's form, on in the default, see "Robust form" below):
 
     u  ← u + u_s(y_d),   u_s(y) = (3/2)·sqrt(3y)·(1 − y)       (static_feedforward)
-    θ̇_f ← (γ1 |p_1n| ẽ1 + γ_t e_y) φ_n,   e_y = y − y_d = ẑ1 + ẽ1 − y_d   (gamma_t)
+    θ̇_f ← (γ1 |p_1n| ẽ1 + γ_t e_y) φ_n − σ_f θ_f,   e_y = ẑ1 + ẽ1 − y_d   (gamma_t, sigma_f)
     φ_n = φ / ‖φ‖²  in both laws                                (normalized_laws)
 
 with P1 from the Lyapunov equation (6.58) (A − BKᵀ)ᵀP1 + P1(A − BKᵀ) + Q1 = 0 and P2 from
@@ -58,7 +58,10 @@ so u_s(y_d) carries the level, ĝ is fixed (γ_g = 0) inside the window of gains
 loop linearized over the whole grid is stable (`loop.actuator_loop.linearized_closed_loop`),
 and the γ_t term is integral action on e_y (the ẽ1 term reaches a constant model error only
 through the observer's DC gain 1/l3). It is dropped while u is clipped at 0 and would push it
-further down (conditional integration; at u_max all adaptation is frozen). docs/models.md 2.5.
+further down (conditional integration; at u_max all adaptation is frozen). The leak σ_f pulls
+f̂ back to 0, its value at every equilibrium (u_s is exact there): without it the integral of
+e_y over a transient must be paid back, and the lag of a start from rest (q = 0, g = 0) came
+back as overshoot. docs/models.md 2.5.
 
 Deviations from the chapter, and why
 ------------------------------------
@@ -116,8 +119,8 @@ from mems_control.numerics.reference_filter import ReferenceFilter
 from mems_control.numerics.weights import weight_matrix
 
 RESIDUAL_TOL = 1e-9
-_POSITIVE = ('r', 'rho', 'gamma_f', 'gamma_g', 'gamma_t', 'm_theta_f', 'm_theta_g', 'g_min',
-             'u_max', 'max_adapt_dt')
+_GAINS = ('gamma_f', 'gamma_g', 'gamma_t', 'sigma_f')       # >= 0; the others in _POSITIVE > 0
+_POSITIVE = ('r', 'rho', *_GAINS, 'm_theta_f', 'm_theta_g', 'g_min', 'u_max', 'max_adapt_dt')
 
 
 def static_voltage(y):
@@ -204,7 +207,7 @@ class AdaptiveFuzzyController:
                  contact_guard=0.95, use_ub=False, literal_signs=False,
                  freeze_on_saturation=True, zeta_hat=None, max_adapt_dt=0.1,
                  solve_each_tick=False, slew_rate=0.0, gamma_t=0.0, normalized_laws=False,
-                 static_feedforward=False):
+                 static_feedforward=False, sigma_f=0.0):
         if not isinstance(reference, ReferenceFilter):
             raise TypeError('reference must be a ReferenceFilter (its own instance)')
         self.reference = reference
@@ -220,7 +223,7 @@ class AdaptiveFuzzyController:
                         freeze_on_saturation=freeze_on_saturation, zeta_hat=zeta_hat,
                         max_adapt_dt=max_adapt_dt, solve_each_tick=solve_each_tick,
                         slew_rate=slew_rate, gamma_t=gamma_t, normalized_laws=normalized_laws,
-                        static_feedforward=static_feedforward)
+                        static_feedforward=static_feedforward, sigma_f=sigma_f)
         L = self.basis.n_rules
         self.theta_f0 = np.broadcast_to(np.asarray(theta_f0, dtype=float), (L,)).copy()
         self.theta_g0 = np.broadcast_to(np.asarray(theta_g0, dtype=float), (L,)).copy()
@@ -247,7 +250,7 @@ class AdaptiveFuzzyController:
             raise ValueError('K_o does not make A − K_oCᵀ Hurwitz')
         for name in _POSITIVE:
             v = float(cur[name])
-            gamma = name in ('gamma_f', 'gamma_g', 'gamma_t')
+            gamma = name in _GAINS
             if not (math.isfinite(v) and (v >= 0.0 if gamma else v > 0.0)):
                 raise ValueError(f'{name} must be finite and {">=" if gamma else ">"} 0, '
                                  f'got {v}')
@@ -355,18 +358,22 @@ class AdaptiveFuzzyController:
         self.counts['projections_g'] += int(pg)
 
     def _law_rates(self, phi, we1, e_y, u, sat_low):
-        """Return (θ̇_f, θ̇_g) of (6.66)–(6.67), plus the tracking term γ_t e_y of the f-law.
+        """Return (θ̇_f, θ̇_g) of (6.66)–(6.67), plus the tracking term and the leak of the f-law.
 
-        θ̇_f = (γ_f w ẽ1 + γ_t e_y) φ_n,  θ̇_g = γ_g w ẽ1 u φ_n, with φ_n = φ, or φ/‖φ‖² when
-        `normalized_laws` (then ḟ̂ = θ̇_fᵀφ = γ_f w ẽ1 + γ_t e_y whatever the rules' overlap).
-        The tracking term is integral action on e_y = y − y_d; it is dropped while u is clipped
-        at 0 and it would push u further down (conditional integration: anti-windup).
+        θ̇_f = (γ_f w ẽ1 + γ_t e_y) φ_n − σ_f θ_f,  θ̇_g = γ_g w ẽ1 u φ_n, with φ_n = φ, or
+        φ/‖φ‖² when `normalized_laws` (then ḟ̂ = θ̇_fᵀφ = γ_f w ẽ1 + γ_t e_y − σ_f f̂ whatever the
+        rules' overlap). The tracking term is integral action on e_y = y − y_d; it is dropped
+        while u is clipped at 0 and it would push u further down (conditional integration:
+        anti-windup). σ_f is the σ-modification: a leak towards f̂ = 0, the value at rest of the
+        robust form (u_s holds every equilibrium), which lets the lag of a transient go
+        without an equal overshoot to pay it back.
         """
         phi_n = phi / float(phi @ phi) if self.normalized_laws else phi
         s_t = self.gamma_t * e_y
         if sat_low and s_t > 0.0:
             s_t = 0.0
-        return ((self.gamma_f * we1 + s_t) * phi_n, self.gamma_g * we1 * u * phi_n)
+        return ((self.gamma_f * we1 + s_t) * phi_n - self.sigma_f * self.theta_f,
+                self.gamma_g * we1 * u * phi_n)
 
     def _setpoint_state(self, z_d):
         if self.zeta_hat is not None:
