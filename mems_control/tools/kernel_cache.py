@@ -1,8 +1,9 @@
 """Whether the compiled kernels are in numba's cache, known without importing numba.
 
 The kernels (`mems_sim.jit.kernel`, `compose`) are compiled at their first use (the loop's
-builders load them all), ~30 s on a first run, then loaded from numba's cache. `cold_sources` reads the cache's index
-files as numba does (`numba.core.caching`): an index beside the source (``__pycache__``), in
+builders load them all), ~30 s on a first run, then loaded from numba's cache.
+`cold_sources` reads the cache's index files as numba does (`numba.core.caching`): an index
+beside the source (``__pycache__``), in
 ``NUMBA_CACHE_DIR`` or in the user's cache, written by this numba version for this source
 text (its SHA-256). A source file with no such index will be compiled.
 """
