@@ -148,3 +148,20 @@ def test_a_doubtful_result_is_said_and_exits_1():
     assert exit_status(dict(clean, rejected_inputs=1)) == 1
     assert exit_status(dict(clean, finite=False)) == 1
     assert exit_status(dict(clean, stop_reason='interrupted', signal=2, rejected_inputs=1)) == 130
+
+
+@pytest.mark.parametrize('scenario, sets, realtime, want', [
+    ('vdp_duffing', [], False, 40.0 / 20),                          # 20 points over 40 τ
+    ('vdp_duffing', ['controller.rho_min_period=5'], False, 5.0),   # the user's value kept
+    ('vdp_duffing', ['*.rho_min_period=7'], False, 7.0),
+    ('vdp_duffing', [], True, 20.0),                                # realtime: the default
+    ('microactuator', [], False, None),                             # no such parameter
+])
+def test_a_lockstep_run_samples_rho_min_over_its_duration(scenario, sets, realtime, want):
+    from mems_control.config.factories import loop_values
+    from mems_control.tools.cli.run import _rho_min_in_simulated_time
+    from mems_control.tools.session import prepare_params
+    params = prepare_params(scenario, realtime=realtime, overrides=sets)
+    _rho_min_in_simulated_time(params, loop_values(params))
+    got = loop_values(params)['controller'].get('rho_min_period')     # as the node reads it
+    assert got == want, got

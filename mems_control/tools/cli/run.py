@@ -118,11 +118,33 @@ def checked_params(args):
     """
     params = prepare_params(args.scenario, args.duration, args.realtime, args.set)
     from mems_control.config.factories import loop_objects, loop_values
-    loop_values(params)
+    values = loop_values(params)
+    _rho_min_in_simulated_time(params, values)
     from mems_control.tools.kernel_cache import announce_compilation
     announce_compilation()
     loop_objects(params)
     return params
+
+
+#: ρ_min evaluations over a lockstep run whose scenario leaves rho_min_period unset
+RHO_MIN_EVALUATIONS = 20
+
+
+def _rho_min_in_simulated_time(params, values):
+    """Give a lockstep run `RHO_MIN_EVALUATIONS` ρ_min points (riccati.png) over its duration.
+
+    rho_min_period's default (20) suits a 1 kHz realtime loop; over the 40 τ of a lockstep
+    run it gives two points. Only where the controller has the parameter and neither the
+    scenario nor --set gives it; the value is in the run's params.yaml.
+    """
+    plant = values['plant']
+    if plant.get('mode') != 'lockstep' or 'rho_min_period' not in values['controller']:
+        return
+    given = [params.get(section, {}).get('ros__parameters', {})
+             for section in ('controller', '/**')]
+    if not any('rho_min_period' in g for g in given):
+        params['controller']['ros__parameters']['rho_min_period'] = (
+            plant['duration'] / RHO_MIN_EVALUATIONS)
 
 
 #: counts of a run whose result may be wrong: said on stderr, and the exit status is 1
