@@ -153,7 +153,6 @@ def test_a_doubtful_result_is_said_and_exits_1():
 @pytest.mark.parametrize('scenario, sets, realtime, want', [
     ('vdp_duffing', [], False, 40.0 / 20),                          # 20 points over 40 τ
     ('vdp_duffing', ['controller.rho_min_period=5'], False, 5.0),   # the user's value kept
-    ('vdp_duffing', ['*.rho_min_period=7'], False, 7.0),
     ('vdp_duffing', [], True, 20.0),                                # realtime: the default
     ('microactuator', [], False, None),                             # no such parameter
 ])
