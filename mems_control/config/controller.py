@@ -131,6 +131,19 @@ def check_rho(ctrl, v, Q=None, model=None):
         raise ValueError(reason)
 
 
+def check_weights(model_name, v):
+    """Refuse (ValueError) a weight that does not fit, before anything is built.
+
+    H∞: Q of the model's state; adaptive: Q1, Q2 of the 3-dimensional error (e, ė, ë) of
+    (6.39) and of the observer.
+    """
+    if v['method'] == 'adaptive_fuzzy':
+        weight_matrix('Q1', v['Q1'], 3)
+        weight_matrix('Q2', v['Q2'], 3)
+    else:
+        weight_matrix('Q', v['Q'], model_from_values(model_name, v).n)
+
+
 def controller_from_values(model_name, v):
     """Return the controller of a full set of controller values (ValueError if invalid).
 

@@ -87,6 +87,7 @@ def loop_objects(params, namespace='/'):
     """
     v = loop_values(params, namespace)
     model_name = v['plant']['model']
+    _build('controller', cn.check_weights, model_name, v)     # refused before any build
     sim = _build('plant', simulator_from_values, model_name, v)
     est = _build('estimator', en.estimator_from_values, model_name, v)
     ctrl = _build('controller', cn.controller_from_values, model_name, v)

@@ -50,12 +50,17 @@ def test_refused_run_arguments_are_one_line_and_exit_2(tmp_path, args, words):
     assert not (tmp_path / 'run').exists(), 'nothing is written for a refused run'
 
 
-@pytest.mark.parametrize('args', [['--set', 'controller.rho=abc'], ['--set', 'plant.dt=0'],
-                                  ['--set', 'controller.nonexistent=1', '--offline']])
-def test_a_refused_configuration_builds_nothing(tmp_path, args):
+@pytest.mark.parametrize('scenario, args', [
+    ('vdp_duffing', ['--set', 'controller.rho=abc']),
+    ('vdp_duffing', ['--set', 'plant.dt=0']),
+    ('vdp_duffing', ['--set', 'controller.nonexistent=1', '--offline']),
+    ('vdp_duffing', ['--set', 'controller.Q=[1,2]']),                 # its size: the model's
+    ('microactuator', ['--set', 'controller.Q2=[1,2]', '--offline']),
+])
+def test_a_refused_configuration_builds_nothing(tmp_path, scenario, args):
     """A value refused by the configuration check loads neither numba nor rclpy (fast)."""
     code = ('import runpy, sys\n'
-            f'sys.argv = ["mems", "run", "vdp_duffing", *{args!r}]\n'
+            f'sys.argv = ["mems", "run", {scenario!r}, *{args!r}]\n'
             'try:\n'
             '    runpy.run_module("mems_control.tools.cli.main", run_name="__main__")\n'
             'except SystemExit as exc:\n'
