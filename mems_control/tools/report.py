@@ -112,10 +112,11 @@ def states_figure(run):
     rows, cols = _grid(len(run.names))
     fig, axes = new_figure(rows, cols)
     for i, (ax, nm) in enumerate(zip(axes, run.names)):
-        ax.plot(run.t, run.x[:, i], color=TRUE, label='true', linewidth=2.0)
-        ax.plot(run.t, run.x_d[:, i], color=SETPOINT, label='setpoint', **LINE)
+        # the estimate thin and translucent below the true state, which a noisy one would hide
         ax.plot(run.t, run.x_hat[:, i], color=ESTIMATE, label='estimate', linestyle='--',
-                **LINE)
+                linewidth=0.8, alpha=0.6, zorder=2)
+        ax.plot(run.t, run.x[:, i], color=TRUE, label='true', linewidth=1.6, zorder=3)
+        ax.plot(run.t, run.x_d[:, i], color=SETPOINT, label='setpoint', zorder=4, **LINE)
         tag = ' (measured)' if nm in run.measured else ''
         ax.set_ylabel(f'{tex(nm)} (normalized)')
         ax.set_title(f'{nm}{tag}: RMS tracking error (2nd half) '
@@ -135,10 +136,33 @@ def states_figure(run):
     return fig
 
 
+AVERAGE_SPAN = 1.0   # τ of the moving average drawn over a command that changes every tick
+CHATTER = 5.0        # ... drawn when u varies this many times more than its average
+
+
+def moving_average(t, values, span):
+    """(t, mean of `values` over a centred window of `span` τ); empty if the run is shorter."""
+    t, values = np.asarray(t, dtype=float), np.asarray(values, dtype=float)
+    n = int(round(span / float(np.median(np.diff(t))))) if t.size > 1 else 0
+    if n < 2 or n > t.size:
+        return t[:0], values[:0]
+    avg = np.convolve(values, np.full(n, 1.0 / n), mode='valid')
+    return t[(n - 1) // 2:(n - 1) // 2 + avg.size], avg
+
+
+def _total_variation(v):
+    d = np.abs(np.diff(np.asarray(v, dtype=float)))
+    return float(np.sum(d[np.isfinite(d)]))
+
+
 def control_figure(run):
     """Plot the control input u over τ (and V = u cos ντ in carrier mode)."""
     fig, (ax,) = new_figure()
     ax.plot(run.t, run.u, color='tab:purple', label='u (command)', **LINE)
+    t_avg, u_avg = moving_average(run.t, run.u, AVERAGE_SPAN)
+    if u_avg.size and _total_variation(run.u) > CHATTER * _total_variation(u_avg):
+        ax.plot(t_avg, u_avg, color='black', linewidth=1.6, zorder=4,
+                label=f'u, moving average over {AVERAGE_SPAN:g} τ')
     nu = run.param('controller', 'nu')
     if run.param('controller', 'input_mode') == 'carrier' and nu is not None:
         ax.plot(run.t, run.u * np.cos(float(nu) * run.t), color='tab:gray', alpha=0.7,
@@ -302,6 +326,17 @@ ADAPTATION = (('g_hat', 'ĝ (input gain estimate)', 'tab:purple'),
               ('theta_g_norm', '‖θ_g‖', 'tab:olive'))
 
 
+ADAPTATION_GAIN = {'g_hat': 'g', 'theta_f_norm': 'f', 'theta_g_norm': 'g'}   # gamma_f, gamma_g
+CONSTANT = 1e-9      # relative spread below which a series is drawn as constant
+
+
+def is_constant(values, rel=CONSTANT):
+    """Whether the finite `values` stay within `rel` of their largest magnitude."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    return bool(v.size) and float(np.ptp(v)) <= rel * max(float(np.max(np.abs(v))), 1e-300)
+
+
 def adaptation_figure(run):
     """ĝ, ‖θ_f‖ and ‖θ_g‖ of the adaptive laws (6.66)–(6.67) over τ; None without them."""
     series = [(key, label, colour, *run.diag_series(key, 'controller'))
@@ -311,11 +346,22 @@ def adaptation_figure(run):
         return None
     fig, axes = new_figure(len(series), 1)
     for ax, (key, label, colour, t, v) in zip(axes, series):
-        ax.plot(t, v, color=colour, label=label, **_marker(t.size), **LINE)
+        fixed = is_constant(v)
+        name = label.split(' ')[0]
+        ax.plot(t, v, color=colour, label=f'{name} fixed at {v[0]:.4g}' if fixed else label,
+                **_marker(t.size), **LINE)
         ax.set_ylabel(label)
+        ax.ticklabel_format(axis='y', style='plain', useOffset=False)
         floor = f', floor g_min = {_declared(run, "g_min"):g}' if key == 'g_hat' else ''
-        ax.set_title(f'{label}: {v[0]:.4g} at τ = {t[0]:.3g}, {v[-1]:.4g} at τ = {t[-1]:.3g} '
-                     f'({_sampling(t)}{floor})', fontsize=9)
+        if fixed:
+            gain = ADAPTATION_GAIN.get(key)
+            why = f' (gamma_{gain} = 0)' if gain and _declared(run, f'gamma_{gain}') == 0 else ''
+            ax.set_title(f'{name} fixed at {v[0]:.4g}{why}: constant over the run '
+                         f'({_sampling(t)}{floor})', fontsize=9)
+            ax.set_ylim(*padded_range(v[:1]))   # the value ± 8 %, not its rounding noise
+        else:
+            ax.set_title(f'{label}: {v[0]:.4g} at τ = {t[0]:.3g}, {v[-1]:.4g} at '
+                         f'τ = {t[-1]:.3g} ({_sampling(t)}{floor})', fontsize=9)
         ax.grid(alpha=0.3)
         ax.legend(loc='upper right', fontsize=8)
     axes[-1].set_xlabel(TAU)

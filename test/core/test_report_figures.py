@@ -9,8 +9,8 @@ from PIL import Image
 
 from mems_control.tools.bag_io import Diagnostic, RunData
 from mems_control.tools.report import (DPI, FIGSIZE, PULL_IN, adaptation_figure,
-                                       build_figures, estimation_error_figure, riccati_figure,
-                                       run_extras, save_figures, states_figure)
+                                       build_figures, control_figure, estimation_error_figure,
+                                       riccati_figure, run_extras, save_figures, states_figure)
 
 DT = 0.01
 
@@ -154,3 +154,63 @@ def test_report_pngs_and_per_step_figures(tmp_path):
     assert [s['steady_rms'] for s in extras['steps']] == [0.0, 0.0, 0.0]   # x = x_d
     assert set(build_figures(_vdp_run())) == {'states', 'control', 'estimation_error',
                                               'riccati'}
+
+
+def _fixed_gain_run(gamma_g=None):
+    """ĝ at 1.05 up to 1e-13 (the default γ_g = 0), ‖θ_f‖ growing, ‖θ_g‖ at 1.05·√2."""
+    run = _actuator_run(with_adaptation=False)
+    run.diagnostics = [_diag(tk, g_hat=repr(1.05 + 1e-13 * (k % 2)), theta_f_norm=0.1 * tk,
+                             theta_g_norm=1.05 * np.sqrt(2.0))
+                       for k, tk in enumerate(np.arange(0.0, 30.0, 1.0))]
+    if gamma_g is not None:
+        run.params['controller']['ros__parameters']['gamma_g'] = gamma_g
+    return run
+
+
+def test_adaptation_figure_says_a_constant_series_is_fixed_without_an_offset():
+    fig = adaptation_figure(_fixed_gain_run())
+    fig.canvas.draw()
+    g, f, th = fig.axes
+    assert g.get_title().startswith('ĝ fixed at 1.05 (gamma_g = 0): constant over the run')
+    assert [tx.get_text() for tx in g.get_legend().get_texts()] == ['ĝ fixed at 1.05']
+    assert th.get_title().startswith('‖θ_g‖ fixed at 1.485 (gamma_g = 0)')
+    assert 'fixed' not in f.get_title() and 'fixed' not in f.get_legend().get_texts()[0].get_text()
+    for ax in fig.axes:                       # no '1e-12+1.05' offset, no scientific ticks
+        fmt = ax.yaxis.get_major_formatter()
+        assert fmt.get_offset() == ''
+        assert all('e' not in lab.get_text() for lab in ax.get_yticklabels())
+    lo, hi = g.get_ylim()
+    assert lo < 1.05 - 0.05 and hi > 1.05 + 0.05     # 8 % of the value either side
+    # a gain that adapts but happened to stay put: fixed, without blaming gamma_g
+    fig = adaptation_figure(_fixed_gain_run(gamma_g=0.5))
+    assert fig.axes[0].get_title().startswith('ĝ fixed at 1.05: constant over the run')
+
+
+def test_states_draw_the_true_state_over_a_noisy_estimate():
+    run = _actuator_run()
+    run.x_hat = run.x + 0.05 * np.random.default_rng(3).standard_normal(run.x.shape)
+    for ax in states_figure(run).axes:
+        lines = {ln.get_label(): ln for ln in ax.lines}
+        est, true = lines['estimate'], lines['true']
+        assert true.get_zorder() > est.get_zorder()
+        assert est.get_alpha() < 1.0 and est.get_linewidth() < true.get_linewidth()
+
+
+def _average_lines(fig):
+    return [ln for ln in fig.axes[0].lines if 'moving average' in ln.get_label()]
+
+
+def test_control_figure_averages_a_command_that_changes_every_tick():
+    run = _actuator_run()
+    rng = np.random.default_rng(5)
+    trend = 1.0 + 0.2 * np.sin(0.2 * run.t)
+    run.u = trend + rng.uniform(-1.0, 1.0, run.t.size)         # a band of width 2 about it
+    (avg,) = _average_lines(control_figure(run))
+    assert avg.get_label() == 'u, moving average over 1 τ'
+    t, v = avg.get_xdata(), avg.get_ydata()
+    assert t[0] == pytest.approx(0.5, abs=1.5 * DT)                     # a centred window
+    assert t[-1] == pytest.approx(run.t[-1] - 0.5, abs=1.5 * DT)
+    # mean of 100 uniform samples: standard deviation 0.058; the trend moves 0.02 per window
+    assert np.max(np.abs(v - np.interp(t, run.t, trend))) < 0.3
+    run.u = trend                                              # a smooth command: no average
+    assert _average_lines(control_figure(run)) == []
