@@ -27,10 +27,8 @@ def pytest_sessionstart(session):
     start load the kernels from numba's cache, and say nothing of compiling
     (test_cli_progress tests that announcement on its own).
     """
-    import mems_control.config.factories  # noqa: F401  (the kernels' modules ...)
-    import mems_control.numerics.estimators.hinf_kf  # noqa: F401  (... and the filter's)
-    from mems_sim import jit
-    jit.load_kernels()
+    from mems_control.config.factories import load_loop_kernels
+    load_loop_kernels()
 
 
 def pytest_collection_modifyitems(config, items):

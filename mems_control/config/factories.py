@@ -17,6 +17,7 @@ from mems_control.config import controller as cn, estimator as en
 from mems_control.config.files import node_parameters
 from mems_control.config.plant import plant_params, simulator_from_values
 from mems_control.config.schema import ConfigError, resolve_values
+from mems_sim.jit import load_kernels
 from mems_sim.models import MODELS
 
 LOOP_NODES = ('plant', 'estimator', 'controller')
@@ -76,6 +77,17 @@ def loop_values(params, namespace='/'):
                               f'{model_name!r}')
     return {node: resolve_values(node_specs(node, model_name, values), values, node, own)
             for node, (values, own) in given.items()}
+
+
+def load_loop_kernels():
+    """Import the modules of every kernel the loop's objects use and load them all.
+
+    A node process calls it before it takes SIGINT/SIGTERM over: a first start compiles
+    here (~30 s), where a signal still ends the process at once (the builders' own
+    `load_kernels` then finds them loaded).
+    """
+    import mems_control.numerics.estimators.hinf_kf  # noqa: F401  (imported lazily elsewhere)
+    load_kernels()
 
 
 def loop_objects(params, namespace='/'):

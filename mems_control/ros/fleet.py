@@ -228,6 +228,9 @@ def main(argv=None):
         args = argv[:len(argv) - len(ros_args)] + any_namespace_files(ros_args, tmpdir)
     except ValueError as exc:
         runtime.fail(str(exc))
+    if set(opts.role) != {'recorder'}:
+        from mems_control.config.factories import load_loop_kernels
+        load_loop_kernels()         # before the signals are taken over (see main_for)
     stop = runtime.StopFlag().install()
     context = rclpy.context.Context()
     try:

@@ -254,7 +254,7 @@ class RecorderNode(Node):
 
 def main(argv=None):
     return main_for(lambda context: RecorderNode(context=context),
-                    'MEMS loop recorder node (rosbag2 bags)', argv)
+                    'MEMS loop recorder node (rosbag2 bags)', argv, kernels=False)
 
 
 if __name__ == '__main__':

@@ -120,8 +120,11 @@ def freeze_heap():
     gc.freeze()
 
 
-def main_for(node_factory, description, argv=None):
-    """Run one node in its own process: `node_factory(context=...)` builds it."""
+def main_for(node_factory, description, argv=None, kernels=True):
+    """Run one node in its own process: `node_factory(context=...)` builds it.
+
+    `kernels`: load the compiled kernels first (`load_loop_kernels`; not the recorder).
+    """
     argv = sys.argv if argv is None else argv
     import rclpy
     from rclpy.utilities import remove_ros_args
@@ -148,6 +151,9 @@ def main_for(node_factory, description, argv=None):
     refused = apply_rt_priority(opts.rt_priority)
     if refused:
         print(f'warning: {refused}', file=sys.stderr)
+    if kernels:
+        from mems_control.config.factories import load_loop_kernels
+        load_loop_kernels()
     stop = StopFlag().install()
     context = rclpy.context.Context()
     try:
