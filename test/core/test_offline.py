@@ -15,6 +15,10 @@ from mems_control.config.factories import loop_objects, loop_values
 from mems_control.tools.offline import run_offline
 from mems_control.config.schema import ConfigError
 
+#: the plant waits this long for a lockstep command: on a loaded machine a stall of a node is
+#: then no miss (a miss holds the last command, and the run is no longer the loop's)
+PATIENT = 'plant.lockstep_timeout=120'
+
 ARRAYS = ('t', 'x', 'x_hat', 'x_d', 'u')
 
 
@@ -24,7 +28,7 @@ ARRAYS = ('t', 'x', 'x_hat', 'x_d', 'u')
 def test_offline_run_equals_the_lockstep_run_through_the_topics(tmp_path, scenario, duration,
                                                                 overrides, ros_domain):
     """Through the topics on the session's private domain (`ros_domain`): nothing else there."""
-    params = prepare_params(scenario, duration, overrides=overrides)
+    params = prepare_params(scenario, duration, overrides=[*overrides, PATIENT])
     ros, ros_data = run_closed_loop(params, str(tmp_path), quiet=True, timeout=300,
                                     record=False)
     off, off_data = run_offline(prepare_params(scenario, duration, overrides=overrides))

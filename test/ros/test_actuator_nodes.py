@@ -13,6 +13,10 @@ from mems_control.config.files import node_section
 from mems_control.tools.session import LoopSession, prepare_params, run_closed_loop
 from mems_control.config.controller import adaptive_fuzzy_params
 
+#: the plant waits this long for a lockstep command: on a loaded machine a stall of a node is
+#: then no miss (a miss holds the last command, and the run is no longer the loop's)
+PATIENT = 'plant.lockstep_timeout=120'
+
 
 def test_controller_declares_no_plant_physics():
     names = {p.name for p in adaptive_fuzzy_params('microactuator')}
@@ -38,7 +42,7 @@ def test_yaml_mirrors_the_default_configuration():
 
 def test_ros_lockstep_run_equals_the_ros_free_loop(tmp_path):
     duration = 4.0
-    params = prepare_params('microactuator', duration=duration)
+    params = prepare_params('microactuator', duration=duration, overrides=[PATIENT])
     metrics, data = run_closed_loop(params, str(tmp_path), quiet=True, timeout=300,
                                     record=False)
     ref = actuator_cases.run_case(1.0, 1.0, duration=duration)
@@ -58,7 +62,7 @@ def test_ros_lockstep_run_with_dropouts_equals_the_ros_free_loop(tmp_path):
     """
     duration = 2.0
     params = prepare_params('microactuator', duration=duration,
-                            overrides=['plant.dropout=0.2'])
+                            overrides=['plant.dropout=0.2', PATIENT])
     metrics, data = run_closed_loop(params, str(tmp_path), quiet=True, timeout=300,
                                     record=False)
     out = actuator_cases.run_case(1.0, 1.0, duration=duration,

@@ -17,6 +17,10 @@ from mems_control.config.factories import loop_objects
 from mems_control.config.files import config_dir
 from mems_control.loop.metrics import run_metrics
 
+#: the plant waits this long for a lockstep command: on a loaded machine a stall of a node is
+#: then no miss (a miss holds the last command, and the run is no longer the loop's)
+PATIENT = 'plant.lockstep_timeout=120'
+
 TRACKING_BOUND = {'x1': 0.02, 'x2': 0.03, 'x3': 0.03, 'x4': 0.06}
 ESTIMATION_BOUND = {'x2': 0.02, 'x4': 0.02}
 SCENARIOS = [f'vdp_setpoint{i}' for i in range(1, 7)]
@@ -86,7 +90,7 @@ def test_six_scenarios_run_to_completion(scenario, mode):
 
 def test_ros_lockstep_run_meets_acceptance_and_equals_the_core_loop(tmp_path):
     """Through the topics, in one process: the same numbers as the loop without ROS."""
-    params = prepare_params('vdp_duffing')
+    params = prepare_params('vdp_duffing', overrides=[PATIENT])
     metrics, data = run_closed_loop(params, str(tmp_path), quiet=True, timeout=600)
     assert_acceptance(metrics)
     assert metrics['ticks'] == 4000 and metrics['infeasible_ticks'] == 0
@@ -110,7 +114,7 @@ def test_ros_lockstep_run_with_dropouts_equals_the_core_loop(tmp_path):
     miss, no rejected input.
     """
     overrides = ['plant.dropout=0.2']
-    params = prepare_params('vdp_duffing', duration=10.0, overrides=overrides)
+    params = prepare_params('vdp_duffing', duration=10.0, overrides=[*overrides, PATIENT])
     metrics, data = run_closed_loop(params, str(tmp_path), quiet=True, timeout=600,
                                     record=False)
     core, out, _ = core_loop(overrides=overrides, duration=10.0)
