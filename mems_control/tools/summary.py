@@ -23,15 +23,21 @@ def _num(value, fmt):
         return str(value)
 
 
+def rms_heading(metrics):
+    """Return 'RMS errors over the second half of the run; measured: x' of the metrics."""
+    measured = metrics.get('measured')
+    head = f'RMS errors over the {metrics.get("rms_window", "second half")} of the run'
+    if measured is not None:
+        head += f'; measured: {", ".join(measured) if measured else "none"}'
+    return head
+
+
 def state_rows(metrics):
     """Lines of the per-state table: RMS tracking and estimation error, measured or not."""
     names = list(metrics['rms_tracking_error'])
     measured = metrics.get('measured')
-    window = metrics.get('rms_window', 'second half')
-    head = f'RMS errors over the {window} of the run'
-    if measured is not None:
-        head += f'; measured: {", ".join(measured) if measured else "none"}'
-    lines = [head, f'{"state":<8}{"measured":>9}{"RMS tracking":>14}{"RMS estimation":>16}']
+    lines = [rms_heading(metrics),
+             f'{"state":<8}{"measured":>9}{"RMS tracking":>14}{"RMS estimation":>16}']
     for nm in names:
         meas = '?' if measured is None else yes_no(nm in measured)
         lines.append(f'{nm:<8}{meas:>9}{_num(metrics["rms_tracking_error"][nm], ">14.5f")}'
