@@ -43,4 +43,7 @@ def test_bench_sweep_section_formats_each_engine():
            'dask': {'skipped': 'No module named distributed'}}
     text = '\n'.join(sweep_lines(res))
     assert 'serial' in text and '4.00' in text and '2.00' in text
-    assert 'skipped: No module named distributed' in text and 'True' in text
+    assert 'skipped: No module named distributed' in text and 'True' not in text
+    assert text.endswith('tables identical bit for bit (timing columns aside): yes')
+    res['identical'] = False
+    assert sweep_lines(res)[-1].endswith('NO: the engines computed different tables')

@@ -64,5 +64,6 @@ def sweep_lines(res):
         elif r:
             lines.append(f"{engine:<10}{r['cases_per_s']:>10.2f}{r['wall_s']:>9.2f}"
                          f"{r['first_result_s'] or 0:>13.2f}{r['case_wall_median_s']:>15.3f}")
-    lines.append(f"  tables identical bit for bit (timing columns aside): {res['identical']}")
+    lines.append('  tables identical bit for bit (timing columns aside): '
+                 + ('yes' if res['identical'] else 'NO: the engines computed different tables'))
     return lines

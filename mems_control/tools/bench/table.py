@@ -1,4 +1,5 @@
-"""The bench's results as plain-text tables."""
+"""The bench's results as plain-text tables (truth values as yes/no)."""
+from mems_control.tools.summary import yes_no
 
 
 def _f(v, fmt='.1f'):
@@ -137,7 +138,7 @@ def _target_lines(targets):
     lines = ['', 'targets:']
     for name, t in targets.items():
         v = t['value']
-        vs = (f'{v:.4g}' if isinstance(v, float) else str(v))
+        vs = yes_no(v) if isinstance(v, bool) else f'{v:.4g}' if isinstance(v, float) else str(v)
         lines.append(f"  {name:<30}{vs:>14}  target {t['target']!s:<14} "
                      f"{'met' if t['met'] else 'NOT met'}")
     return lines
