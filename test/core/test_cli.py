@@ -13,7 +13,7 @@ import pytest
 
 import mems_control
 import mems_control.config.factories  # noqa: F401  (compiles the kernels: a warm cache)
-from mems_control.tools.cli.scenarios import description, first_sentence
+from mems_control.tools.cli.scenarios import cut, description, first_sentence
 
 CLI = [sys.executable, '-m', 'mems_control.tools.cli.main']
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -118,11 +118,21 @@ def test_scenarios_show_a_description_each():
     assert described['vdp_duffing'].startswith('Coupled Van der Pol-Duffing MEMS')
     assert described['vdp_setpoint2'] == 'Setpoint 2 (cf. Fig. 6.12, 6.17b): constant x1_d = 0.5.'
     assert all(text.endswith(('.', ')', '…')) for text in described.values()), described
+    # a long first sentence: its first 100 characters at most, cut at a word, with '…'
+    assert max(len(text) for text in described.values()) <= 100, described
+    chapter = described['microactuator_chapter']
+    whole = description(os.path.join(REPO, 'config', 'microactuator_chapter.yaml'))
+    assert len(whole) > 200 and chapter.endswith('…') and len(chapter) >= 80
+    assert whole.startswith(chapter[:-1]) and whole[len(chapter) - 1] in ' ,', chapter
 
 
 def test_first_sentence_skips_abbreviations(tmp_path):
     assert first_sentence('A (cf. Fig. 2). B.') == 'A (cf. Fig. 2).'
     assert first_sentence('no full stop') == 'no full stop'
+    assert cut('short one.') == 'short one.' and cut('x' * 100) == 'x' * 100
+    assert cut('alpha beta, gamma delta', 13) == 'alpha beta…'    # at a word, no comma
+    assert cut('alpha beta gamma', 11) == 'alpha beta…'            # the word ends at the cut
+    assert cut('x' * 150) == 'x' * 99 + '…'                        # no word to cut at
     path = tmp_path / 's.yaml'
     path.write_text('# First line goes\n# on here. Second.\nplant: {}\n# not this\n')
     assert description(str(path)) == 'First line goes on here.'

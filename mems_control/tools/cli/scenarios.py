@@ -33,24 +33,34 @@ def description(path):
     return first_sentence(' '.join(w for w in words if w))
 
 
-def cut(text, width):
-    """Return `text` within `width` characters, cut with '…'."""
-    return text if len(text) <= width else text[:max(width - 1, 0)].rstrip() + '…'
+WIDTH = 100     # characters of a description at most (a terminal's width when narrower)
+
+
+def cut(text, width=WIDTH):
+    """Return `text` within `width` characters, cut at a word with '…'."""
+    if len(text) <= width:
+        return text
+    head = text[:max(width - 1, 0)]
+    space = head.rfind(' ')
+    if space > width // 2 and not text[width - 1].isspace():
+        head = head[:space]                   # not inside a word
+    return head.rstrip(' ,;:(-') + '…'
 
 
 def cmd_scenarios(args=None):
     """Print the config folder and one line per scenario: its name and description.
 
-    On a terminal the descriptions are cut to its width; piped, they are whole.
+    A description is its first sentence, cut at `WIDTH` characters (on a terminal at its
+    width when narrower).
     """
     from mems_control.config.files import config_dir, scenario_names
     folder = config_dir()
     names = scenario_names()
     print(f'{folder}:')
     pad = max((len(n) for n in names), default=0)
-    width = (max(20, shutil.get_terminal_size().columns - pad - 5)
-             if sys.stdout.isatty() else None)
+    width = (min(WIDTH, max(20, shutil.get_terminal_size().columns - pad - 5))
+             if sys.stdout.isatty() else WIDTH)
     for name in names:
         text = description(os.path.join(folder, f'{name}.yaml'))
-        print(f'  {name:<{pad}}  {cut(text, width) if width else text}'.rstrip())
+        print(f'  {name:<{pad}}  {cut(text, width)}'.rstrip())
     return 0
