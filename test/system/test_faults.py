@@ -19,10 +19,11 @@ never asserted. Every wait has a generous wall bound. Deselect with `-m "not fau
 Recovery bound: a full window of WINDOW simulated units whose RMS of x1 − x1_d is below the
 acceptance bound 0.02 (test_hinf_loop), ending at most RECOVERY units after the loop closed
 again (the first command from an estimate of the restarted estimator; the first command the
-plant accepts from the restarted controller; for the plant, the new t = 0). RECOVERY = 15:
-the ROS-free loop with the same faults (estimator restarted from its initial prior after 3–6
-units at 0 V; controller restarted after 3–6 units of held command; a fresh start) recovers
-in 3.7–7.8 units; 15 leaves about twice that for the realtime loop's late commands.
+plant accepts from the restarted controller; for the plant, the new t = 0). RECOVERY = 25:
+a fresh start of the ROS-free loop has its first window below the bound at 10.5 units (the
+joint estimation of the default learns the five parameters again from their nominal values,
+as a restarted estimator does); 25 leaves more than twice that for the realtime loop's late
+commands on a loaded machine (with 15, a plant restart at load 13 was still at 0.21).
 """
 import collections
 import json
@@ -53,7 +54,7 @@ WATCHDOG = 4                  # controller watchdog_periods (the default)
 DETECT_PERIODS = 5            # the safe command within 5 control periods (required)
 BOUND = 0.02                  # acceptance bound of x1 (test_hinf_loop.TRACKING_BOUND)
 WINDOW = 1.0                  # simulated units of the tracking RMS
-RECOVERY = 15.0               # simulated units (module docstring)
+RECOVERY = 25.0               # simulated units (module docstring)
 OUTAGE = 2.0                  # wall seconds a killed node stays dead
 STARTUP_WALL = 90.0           # wall bound on start-up and discovery (a loaded 2-core machine)
 RUN_WALL = 90.0               # wall bound on a convergence or a recovery
