@@ -26,6 +26,9 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 
+#: a step that fails with these is counted and logged, and the loop goes on: a diverging
+#: filter can overflow a Python float power (OverflowError) before any finiteness check
+STEP_ERRORS = (ValueError, ArithmeticError, np.linalg.LinAlgError)
 MAX_GAP_STEPS = 10_000      # unannounced samples stepped through at most, per gap
 COMMAND_HISTORY = 64        # commands kept, by stamp
 
@@ -100,7 +103,7 @@ class SamplePairing:
             # estimate (the filter redoes it if anything changed meanwhile)
             try:
                 self._predict_ahead((stamp_ns + self.clock.period_ns) * 1e-9, u)
-            except (ValueError, np.linalg.LinAlgError):
+            except STEP_ERRORS:
                 pass                 # the step itself will meet and report it
 
     def measurement(self, t_ns, y, now):
@@ -177,7 +180,7 @@ class SamplePairing:
         try:
             u_prev = self._step_through_gap(t_ns, u_prev)
             x_hat = self.est.step(t_ns * 1e-9, y, u_prev)
-        except (ValueError, np.linalg.LinAlgError) as exc:
+        except STEP_ERRORS as exc:
             self.failures += 1
             self._log('error', 'step', f'estimator step failed at t={t_ns * 1e-9:.4f}: {exc}')
             return

@@ -67,7 +67,7 @@ class VdpDuffing(DeviceModel):
         return np.array([[0.0, 0.0, 0.0, 0.0, 0.0],
                          [-(x1 * x1 - 1.0) * x2, -x1, x3 - x1, 0.0, 0.0],
                          [0.0, 0.0, 0.0, 0.0, 0.0],
-                         [0.0, 0.0, x1 - x3, -x4, -x3 ** 3]])
+                         [0.0, 0.0, x1 - x3, -x4, -x3 * x3 * x3]])  # inf, not OverflowError
 
     def flat_to_state(self, y, d2=0.0):
         """States from the flat output y = x1 and its derivatives y[0..3], (6.126).

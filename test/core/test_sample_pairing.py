@@ -18,13 +18,13 @@ Y = np.array([0.25, -0.5])
 class FakeEstimator:
     """Records its calls; the estimate is (t, u, 1 if measured else 0)."""
 
-    def __init__(self, fail_at=()):
+    def __init__(self, fail_at=(), error=ValueError):
         self.steps, self.ahead, self.resets = [], [], 0
-        self.fail_at = set(fail_at)
+        self.fail_at, self.error = set(fail_at), error
 
     def step(self, t, y, u):
         if round(t * 1e9) in self.fail_at:
-            raise ValueError('no step here')
+            raise self.error('no step here')
         self.steps.append((round(t * 1e9), None if y is None else tuple(y), u))
         return np.array([t, u, 0.0 if y is None else 1.0])
 
@@ -220,8 +220,9 @@ def test_reset_returns_to_the_first_sample_and_leaves_the_degraded_state():
     assert lp.est.steps[-1] == (0, tuple(Y), 0.0) and lp.published()[-1] == 0
 
 
-def test_a_failed_step_is_counted_and_the_sample_not_taken():
-    lp = Loop(fail_at={P})
+@pytest.mark.parametrize('error', [ValueError, OverflowError, ZeroDivisionError])
+def test_a_failed_step_is_counted_and_the_sample_not_taken(error):
+    lp = Loop(fail_at={P}, error=error)     # OverflowError: a diverging filter's float power
     lp.measured(0, 0.1)
     lp.take()
     lp.p.measurement(P, Y, 0.0)
