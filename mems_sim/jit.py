@@ -33,14 +33,19 @@ _numba = None
 
 
 def _import_numba():
-    """Return the numba module (imported once), or None where it does not import."""
-    global _numba
+    """Return the numba module (imported once), or None where it does not import.
+
+    numba installed but broken (e.g. against this numpy): said once, and `AVAILABLE` and
+    `ENABLED` become False, so that the callers take their numpy paths.
+    """
+    global _numba, AVAILABLE, ENABLED
     if _numba is None:
         try:
             import numba
-        except Exception as exc:   # broken against this numpy: the plain path, said once
+        except Exception as exc:
             sys.stderr.write(f'mems: numba does not import ({exc}); kernels run as Python\n')
             numba = False
+            AVAILABLE = ENABLED = False
         _numba = numba
     return _numba or None
 
@@ -76,7 +81,7 @@ class Kernel:
             return self.py_func
         t = self._template
         names = {k: g.compiled() for k in t.__code__.co_names
-                 if isinstance(g := t.__globals__.get(k), Kernel)}
+                 if isinstance(g := t.__globals__.get(k), Kernel) and g is not self}
         names.update({k: part.compiled() for k, part in self._parts.items()})
         fn = types.FunctionType(t.__code__, {**t.__globals__, **names}, t.__name__,
                                 t.__defaults__, t.__closure__)
