@@ -21,6 +21,8 @@ from mems_control.numerics.weights import weight_matrix
 from mems_sim.jit import load_kernels
 from mems_sim.models import MODELS
 
+RHO_MIN_PERIOD_MAX = 3600.0     # s: the longest rho_min_period
+
 
 REFERENCE_FIELDS = ('kind', 'offset', 'amplitudes', 'frequencies', 'phases', 'levels',
                     'step_times', 'transition')
@@ -83,7 +85,7 @@ def controller_params(model_name):
         Param('rho_min_period', 20.0, 'Seconds between ρ_min evaluations for /diagnostics, '
               'of simulated time or wall time as diagnostics_clock says (0: off; a ρ change '
               'is checked at once).',
-              lo=0.0, hi=3600.0, read_only=True),
+              lo=0.0, hi=RHO_MIN_PERIOD_MAX, read_only=True),
         *guard_params(),
         *loop_io_specs(),
     ]

@@ -90,6 +90,13 @@ def load_loop_kernels():
     load_kernels()
 
 
+def checked_values(params, namespace='/'):
+    """Return `loop_values`, the weights' sizes checked too: every refusal that builds nothing."""
+    v = loop_values(params, namespace)
+    _build('controller', cn.check_weights, v['plant']['model'], v)
+    return v
+
+
 def loop_objects(params, namespace='/'):
     """Return (PlantSimulator, estimator, controller, steps) of a merged parameter dict.
 
@@ -97,9 +104,8 @@ def loop_objects(params, namespace='/'):
     refuses its values (the node's own message: a factory's ValueError, e.g. ρ below ρ_min),
     ValueError without a finite duration.
     """
-    v = loop_values(params, namespace)
+    v = checked_values(params, namespace)
     model_name = v['plant']['model']
-    _build('controller', cn.check_weights, model_name, v)     # refused before any build
     sim = _build('plant', simulator_from_values, model_name, v)
     est = _build('estimator', en.estimator_from_values, model_name, v)
     ctrl = _build('controller', cn.controller_from_values, model_name, v)

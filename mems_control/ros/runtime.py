@@ -148,12 +148,12 @@ def main_for(node_factory, description, argv=None, kernels=True):
     except Exception as exc:  # rcl's argument parser
         fail(f'invalid ROS arguments: {exc}')
     opts = parser.parse_args(own_args)
+    if kernels:      # before SCHED_FIFO: a first start's compilation is no realtime work
+        from mems_control.config.factories import load_loop_kernels
+        load_loop_kernels()
     refused = apply_rt_priority(opts.rt_priority)
     if refused:
         print(f'warning: {refused}', file=sys.stderr)
-    if kernels:
-        from mems_control.config.factories import load_loop_kernels
-        load_loop_kernels()
     stop = StopFlag().install()
     context = rclpy.context.Context()
     try:

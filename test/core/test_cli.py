@@ -12,7 +12,6 @@ import sys
 import pytest
 
 import mems_control
-import mems_control.config.factories  # noqa: F401  (compiles the kernels: a warm cache)
 from mems_control.tools.cli.scenarios import cut, description, first_sentence
 
 CLI = [sys.executable, '-m', 'mems_control.tools.cli.main']
@@ -65,9 +64,11 @@ def test_a_refused_configuration_builds_nothing(tmp_path, scenario, args):
             '    runpy.run_module("mems_control.tools.cli.main", run_name="__main__")\n'
             'except SystemExit as exc:\n'
             '    print(exc.code, "numba" in sys.modules, "rclpy" in sys.modules)\n')
+    cold = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / 'empty_cache'))   # a fresh clone
     proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                          cwd=tmp_path, timeout=300)
+                          cwd=tmp_path, timeout=300, env=cold)
     assert proc.stdout.split() == ['2', 'False', 'False'], proc.stdout + proc.stderr
+    assert len(proc.stderr.splitlines()) == 1, proc.stderr      # no 'compiling kernels'
 
 
 def test_refused_out_scenario_and_yaml(tmp_path):
@@ -170,6 +171,7 @@ def test_a_doubtful_result_is_said_and_exits_1():
     ('vdp_duffing', ['controller.rho_min_period=5'], False, 5.0),   # the user's value kept
     ('vdp_duffing', [], True, 20.0),                                # realtime: the default
     ('microactuator', [], False, None),                             # no such parameter
+    ('vdp_duffing', ['plant.duration=100000'], False, 3600.0),      # at most its bound
 ])
 def test_a_lockstep_run_samples_rho_min_over_its_duration(scenario, sets, realtime, want):
     from mems_control.config.factories import loop_values

@@ -117,8 +117,8 @@ def checked_params(args):
     once every value passed the nodes' checks (the builds load, maybe compile, the kernels).
     """
     params = prepare_params(args.scenario, args.duration, args.realtime, args.set)
-    from mems_control.config.factories import loop_objects, loop_values
-    values = loop_values(params)
+    from mems_control.config.factories import checked_values, loop_objects
+    values = checked_values(params)
     _rho_min_in_simulated_time(params, values)
     from mems_control.tools.kernel_cache import announce_compilation
     announce_compilation()
@@ -134,17 +134,19 @@ def _rho_min_in_simulated_time(params, values):
     """Give a lockstep run `RHO_MIN_EVALUATIONS` ρ_min points (riccati.png) over its duration.
 
     rho_min_period's default (20) suits a 1 kHz realtime loop; over the 40 τ of a lockstep
-    run it gives two points. Only where the controller has the parameter and neither the
-    scenario nor --set gives it; the value is in the run's params.yaml.
+    run it gives two points. Only where the controller has the parameter, its diagnostics run
+    on simulated time, and no section of the scenario nor --set gives it; at most the
+    parameter's upper bound. The value is in the run's params.yaml.
     """
-    plant = values['plant']
-    if plant.get('mode') != 'lockstep' or 'rho_min_period' not in values['controller']:
+    from mems_control.config.controller import RHO_MIN_PERIOD_MAX
+    from mems_control.config.files import node_parameters
+    ctrl = values['controller']
+    if (values['plant'].get('mode') != 'lockstep' or 'rho_min_period' not in ctrl
+            or ctrl.get('diagnostics_clock') == 'wall'):
         return
-    given = [params.get(section, {}).get('ros__parameters', {})
-             for section in ('controller', '/**')]
-    if not any('rho_min_period' in g for g in given):
-        params['controller']['ros__parameters']['rho_min_period'] = (
-            plant['duration'] / RHO_MIN_EVALUATIONS)
+    if 'rho_min_period' not in node_parameters(params, 'controller')[0]:
+        params['controller']['ros__parameters']['rho_min_period'] = min(
+            values['plant']['duration'] / RHO_MIN_EVALUATIONS, RHO_MIN_PERIOD_MAX)
 
 
 #: counts of a run whose result may be wrong: said on stderr, and the exit status is 1
