@@ -14,6 +14,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 
 import pytest
 
@@ -129,7 +130,10 @@ def test_ctrl_c_of_an_offline_run_writes_what_ran_and_exits_130(tmp_path):
     for reader in readers:
         reader.start()
     try:
-        assert first.wait(600), ''.join(err)          # a generous bound on the condition
+        deadline = time.monotonic() + 600               # a generous bound on the condition
+        while not first.wait(0.2):
+            assert proc.poll() is None, ''.join(err)     # it ended before its first progress
+            assert time.monotonic() < deadline, ''.join(err)
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=600)
     finally:
