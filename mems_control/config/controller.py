@@ -14,6 +14,7 @@ from mems_control.config import actuator_methods
 from mems_control.config.models import loop_io_specs, model_from_values, model_param_specs
 from mems_control.config.estimator import extra_names
 from mems_control.config.schema import ConfigError, Param
+from mems_control.numerics.controllers.adaptive_fuzzy import chain_weights
 from mems_control.numerics.controllers.command_guard import SAFE_MODES
 from mems_control.numerics.controllers.hinf import METHODS, HInfController
 from mems_control.numerics.setpoints import REFERENCE_KINDS, FlatSetpoint, Reference
@@ -136,12 +137,10 @@ def check_rho(ctrl, v, Q=None, model=None):
 def check_weights(model_name, v):
     """Refuse (ValueError) a weight that does not fit, before anything is built.
 
-    H∞: Q of the model's state; adaptive: Q1, Q2 of the 3-dimensional error (e, ė, ë) of
-    (6.39) and of the observer.
+    H∞: Q of the model's state; adaptive: Q1, Q2 of the error chain (`chain_weights`).
     """
     if v['method'] == 'adaptive_fuzzy':
-        weight_matrix('Q1', v['Q1'], 3)
-        weight_matrix('Q2', v['Q2'], 3)
+        chain_weights(v['Q1'], v['Q2'])
     else:
         weight_matrix('Q', v['Q'], model_from_values(model_name, v).n)
 

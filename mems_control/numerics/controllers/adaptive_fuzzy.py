@@ -123,6 +123,12 @@ _GAINS = ('gamma_f', 'gamma_g', 'gamma_t', 'sigma_f')       # >= 0; the others i
 _POSITIVE = ('r', 'rho', *_GAINS, 'm_theta_f', 'm_theta_g', 'g_min', 'u_max', 'max_adapt_dt')
 
 
+def chain_weights(Q1, Q2):
+    """Return the weights Q1 of (6.58) and Q2 of (6.59) as matrices of the chain's order."""
+    n = B_CHAIN.size
+    return weight_matrix('Q1', Q1, n), weight_matrix('Q2', Q2, n)
+
+
 def static_voltage(y):
     """Return u_s(y) = (3/2)·sqrt(3y)·(1 − y), the voltage that holds the plate at rest at y.
 
@@ -264,8 +270,7 @@ class AdaptiveFuzzyController:
             z = float(cur['zeta_hat'])
             if not (math.isfinite(z) and z >= 0.0):
                 raise ValueError(f'zeta_hat must be finite and >= 0, got {z}')
-        Q1 = weight_matrix('Q1', cur['Q1'], 3)
-        Q2 = weight_matrix('Q2', cur['Q2'], 3)
+        Q1, Q2 = chain_weights(cur['Q1'], cur['Q2'])
         slew_rate = SlewRateLimit.check_rate(cur['slew_rate'])
         key = (tuple(K), tuple(K_o), Q1.tobytes(), Q2.tobytes(), cur['r'], cur['rho'])
         if key != getattr(self, '_riccati_key', None):
