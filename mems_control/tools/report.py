@@ -348,7 +348,8 @@ def adaptation_figure(run):
     for ax, (key, label, colour, t, v) in zip(axes, series):
         fixed = is_constant(v)
         name = label.split(' ')[0]
-        ax.plot(t, v, color=colour, label=f'{name} fixed at {v[0]:.4g}' if fixed else label,
+        value = v[np.isfinite(v)][0] if fixed else None      # its value (a NaN sample aside)
+        ax.plot(t, v, color=colour, label=f'{name} fixed at {value:.4g}' if fixed else label,
                 **_marker(t.size), **LINE)
         ax.set_ylabel(label)
         ax.ticklabel_format(axis='y', style='plain', useOffset=False)
@@ -356,9 +357,9 @@ def adaptation_figure(run):
         if fixed:
             gain = ADAPTATION_GAIN.get(key)
             why = f' (gamma_{gain} = 0)' if gain and _declared(run, f'gamma_{gain}') == 0 else ''
-            ax.set_title(f'{name} fixed at {v[0]:.4g}{why}: constant over the run '
+            ax.set_title(f'{name} fixed at {value:.4g}{why}: constant over the run '
                          f'({_sampling(t)}{floor})', fontsize=9)
-            ax.set_ylim(*padded_range(v[:1]))   # the value ± 8 %, not its rounding noise
+            ax.set_ylim(*padded_range([value]))   # the value ± 8 %, not its rounding noise
         else:
             ax.set_title(f'{label}: {v[0]:.4g} at τ = {t[0]:.3g}, {v[-1]:.4g} at '
                          f'τ = {t[-1]:.3g} ({_sampling(t)}{floor})', fontsize=9)

@@ -91,7 +91,7 @@ def comparison_table(metrics, labels):
         rows.append((key.replace('_', ' '), [str(m[key]) for m in metrics]))
     for key in ('contact', 'finite'):
         rows.append((key, [yes_no(m.get(key)) for m in metrics]))
-    rows.append(('stop', [str(m.get('stop_reason')) for m in metrics]))
+    rows.append(('stop', [m.get('stop_reason') or '?' for m in metrics]))   # '?': unknown
     width = max(12, *(len(lab) for lab in labels)) + 2
     early = [f'{lab} stopped before its duration (stop_reason {m.get("stop_reason")}): its '
              'metrics and figures cover only what ran'
