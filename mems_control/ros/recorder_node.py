@@ -9,6 +9,12 @@ its publishers offer (`offered_qos_profiles`). A topic enters the bag with its f
 an entry `name:pkg/msg/Type` fixes a type, otherwise another topic is subscribed once the
 graph shows its type.
 
+With `clock_last` (the default) `clock` is subscribed only once every other recorded topic
+has a publisher matched: a lockstep plant waiting for this recorder (`wait_for_recorder`,
+which needs the recorder on every loop topic) then starts only when the estimator's and the
+controller's messages reach the bag too. The graph alone cannot tell the plant so: on a busy
+machine the recorder may match the controller's publishers seconds after the plant saw it.
+
 The bag is rosbag2 metadata version 9 (`mems_control.ros.bag_writer`: MCAP by default,
 `storage:=sqlite3` as option), timestamps = receive time of the node's clock (wall time, or
 /clock with use_sim_time). Every `flush_period` wall seconds the data go to disk and
@@ -55,6 +61,9 @@ def recorder_params():
               read_only=True),
         Param('depth', 1000, 'Subscription queue depth.', 'int', lo=1, hi=1000000,
               read_only=True),
+        Param('clock_last', True, 'Subscribe clock only once every other recorded topic has '
+              'a publisher (a plant waiting for this recorder then records from sample 0).',
+              'bool', read_only=True),
         Param('flush_period', 1.0, 'Wall seconds between checkpoints to disk (0: at close '
               'only, and at every full 1 MiB chunk).', lo=0.0, hi=3600.0, read_only=True),
     ]
@@ -147,11 +156,17 @@ class RecorderNode(Node):
             self.writer.open()
         except Exception as exc:  # OSError, sqlite3.Error
             raise ConfigError(f'cannot create bag {self.bag_path}: {exc}') from None
+        self._held = [t for t in self.topics.values()
+                      if v['clock_last'] and len(self.topics) > 1
+                      and t.msgtype == LOOP_TOPIC_TYPES['clock']
+                      and t.name.rsplit('/', 1)[-1] == 'clock']
         for topic in self.topics.values():
-            if topic.msgtype:
+            if topic.msgtype and topic not in self._held:
                 self._subscribe(topic)
         if any(t.msgtype is None for t in self.topics.values()):
             self._discovery = self.create_timer(0.5, self._discover)
+        if self._held:
+            self._hold = self.create_timer(0.02, self._release_clock)
         if v['flush_period'] > 0:
             self.create_timer(v['flush_period'], self.checkpoint)
         self.get_logger().info(f'recording {len(self.topics)} topics to {self.bag_path}')
@@ -193,6 +208,20 @@ class RecorderNode(Node):
                     self.get_logger().error(f'cannot record {topic.name}: {exc}')
         if all(t.msgtype is not None for t in self.topics.values()):
             self.destroy_timer(self._discovery)
+
+    def _release_clock(self):
+        """Subscribe the held clock once every other topic has a publisher matched."""
+        waiting = [t.name for t in self.topics.values() if t not in self._held
+                   and t.msgtype != '' and (t.sub is None or t.sub.get_publisher_count() < 1)]
+        if waiting:
+            self.get_logger().info(f'{", ".join(h.name for h in self._held)} waits for '
+                                   f'publishers on {", ".join(waiting)}',
+                                   throttle_duration_sec=5.0)
+            return
+        for topic in self._held:
+            self._subscribe(topic)
+        self._held = []
+        self.destroy_timer(self._hold)
 
     def _writer_for(self, topic):
         def write(data):

@@ -76,3 +76,56 @@ def test_a_late_recorder_records_from_the_first_sample(tmp_path):
             nd.destroy_node()
         ex.shutdown()
         rclpy.shutdown(context=ctx)
+
+
+def test_the_recorder_takes_clock_only_once_the_whole_loop_publishes(tmp_path):
+    """With only the plant's topics published, the graph shows no recorder on /clock.
+
+    So a plant waiting for the recorder (it needs the recorder on every loop topic) cannot
+    start before the recorder has matched the estimator's and the controller's publishers;
+    once those publish, the recorder subscribes /clock. `clock_last:=false` takes it at once.
+    """
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    nodes = []
+    try:
+        loop = rclpy.create_node('loop_publishers', context=ctx)
+        rec = RecorderNode(context=ctx, parameter_overrides=[
+            Parameter('output', value=str(tmp_path / 'bag'))])
+        nodes += [loop, rec]
+        for nd in nodes:
+            ex.add_node(nd)
+        end = time.monotonic() + 60.0
+
+        def spin_until(cond):
+            while not cond():
+                assert time.monotonic() < end, 'timed out'
+                ex.spin_once(timeout_sec=0.01)
+        plant_side = [loop.create_publisher(JointState, t, 10)
+                      for t in ('measurement', 'true_state')]
+        plant_side.append(loop.create_publisher(DiagnosticArray, '/diagnostics', 10))
+        spin_until(lambda: all(p.get_subscription_count() >= 1 for p in plant_side))
+        waited = time.monotonic()
+        spin_until(lambda: time.monotonic() > waited + 1.0)
+        assert loop.count_subscribers('/clock') == 0
+        loop.create_publisher(Clock, '/clock', 10)          # the plant's clock changes nothing
+        spin_until(lambda: time.monotonic() > waited + 1.5)
+        assert loop.count_subscribers('/clock') == 0
+        for topic in ('state_estimate', 'setpoint', 'voltage_command'):
+            loop.create_publisher(JointState, topic, 10)
+        spin_until(lambda: loop.count_subscribers('/clock') == 1)
+        eager = RecorderNode(node_name='eager', context=ctx, parameter_overrides=[
+            Parameter('output', value=str(tmp_path / 'eager')),
+            Parameter('clock_last', value=False)])
+        nodes.append(eager)
+        assert eager.topics['/clock'].sub is not None
+    finally:
+        for nd in nodes:
+            ex.remove_node(nd)
+            nd.destroy_node()
+        ex.shutdown()
+        rclpy.shutdown(context=ctx)
