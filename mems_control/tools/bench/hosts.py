@@ -80,11 +80,9 @@ def lockstep_run(bag, duration, seed, domain, scenario='vdp_duffing', node_prefi
     The bag goes to `bag`; returns {'attempts': runs made, 'exit': {node: code}}. A run whose
     sample 0 got no command (a start-up race of the DDS matching: the plant sees the
     controller's publisher before that publisher has matched the plant's subscription) is
-    made again, at most `attempts` times in all, as is one whose bag lacks commands of the
-    first samples (the controller's publisher had not matched the recorder yet: the plant's
-    start gate sees the recorder on its own topics only); any other miss, a process that
-    fails, or a plant not done within `timeout` s, is a RuntimeError with the end of each
-    stderr.
+    made again, at most `attempts` times in all; any other miss, a process that fails, a bag
+    without a command for every measurement, or a plant not done within `timeout` s, is a
+    RuntimeError with the end of each stderr.
     """
     from mems_control.config.files import resolve_scenario
     params_file = resolve_scenario(scenario)
@@ -97,11 +95,11 @@ def lockstep_run(bag, duration, seed, domain, scenario='vdp_duffing', node_prefi
             break
         if stall and SAMPLE_0 in tails['plant']:
             continue
-        if not (stall or any(codes.values())) and os.path.isdir(bag) and not complete(bag):
-            continue
         break
-    if stall or any(codes.values()) or not os.path.isdir(bag):
-        why = 'a command missed its sample, ' if stall else ''
+    failed = stall or any(codes.values()) or not os.path.isdir(bag)
+    if failed or not complete(bag):
+        why = ('a command missed its sample, ' if stall else '' if failed
+               else 'the bag lacks messages of the loop, ')
         raise RuntimeError(f'lockstep run failed ({why}exit codes {codes}, attempt '
                            f'{attempt}): ' + '; '.join(f'{n}: {t[-800:]!r}'
                                                        for n, t in tails.items()))
