@@ -126,32 +126,35 @@ class LoopSession:
         self.context = rclpy.context.Context()
         rclpy.init(args=['--ros-args', '--params-file', params_path], context=self.context,
                    signal_handler_options=SignalHandlerOptions.NO)
-        self.nodes = []
+        self.nodes, self.executor = [], None
         self.exclusive = exclusive
         try:
-            self.plant = PlantNode(context=self.context)
-            self.estimator = EstimatorNode(context=self.context)
-            self.controller = ControllerNode(context=self.context)
-            self.collector = RunCollector(self.plant.sim.model.state_names,
-                                          estimate_names=self.estimator.state_names,
-                                          context=self.context,
-                                          reliable=self.plant.params.values['reliable'])
-            self.nodes = [self.plant, self.estimator, self.controller, self.collector]
+            self.executor = make_executor(executor, self.context)
+            self.plant = self._add(PlantNode(context=self.context))
+            self.estimator = self._add(EstimatorNode(context=self.context))
+            self.controller = self._add(ControllerNode(context=self.context))
+            self.collector = self._add(RunCollector(
+                self.plant.sim.model.state_names, estimate_names=self.estimator.state_names,
+                context=self.context, reliable=self.plant.params.values['reliable']))
             self.recorder = None
             if bag_path:      # the `recorder` node: every loop topic into a bag
                 from rclpy.parameter import Parameter
 
                 from mems_control.ros.recorder_node import RecorderNode
-                self.recorder = RecorderNode(context=self.context, parameter_overrides=[
-                    Parameter('output', value=bag_path), Parameter('storage', value=storage),
-                    Parameter('reliable', value=self.plant.params.values['reliable'])])
-                self.nodes.append(self.recorder)
-            self.executor = make_executor(executor, self.context)
-            for nd in self.nodes + [f(self.context) for f in extra_nodes]:
-                self.executor.add_node(nd)
+                self.recorder = self._add(RecorderNode(
+                    context=self.context, parameter_overrides=[
+                        Parameter('output', value=bag_path), Parameter('storage', value=storage),
+                        Parameter('reliable', value=self.plant.params.values['reliable'])]))
+            for make in extra_nodes:      # the caller's nodes (clients, listeners) too
+                self._add(make(self.context))
         except BaseException:
             self.close()
             raise
+
+    def _add(self, node):
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        return node
 
     def __enter__(self):
         return self
@@ -160,11 +163,19 @@ class LoopSession:
         self.close()
 
     def close(self):
+        """Take every node off the executor and destroy it; shut the executor and context down.
+
+        rclpy defers destroying a node an executor still holds: left there, its endpoints
+        stayed in the graph of every later session of the process (`_NODE_NAME_UNKNOWN_`).
+        """
         import rclpy
-        for nd in self.nodes:
-            nd.destroy_node()
-        self.nodes = []
-        if self.context.ok():
+
+        from mems_control.ros.runtime import close_ros
+        nodes, executor = self.nodes, self.executor
+        self.nodes, self.executor = [], None
+        if executor is not None:
+            close_ros(executor, nodes, self.context)
+        elif self.context.ok():
             rclpy.shutdown(context=self.context)
 
     def spin_until(self, done, wall_limit):
