@@ -92,33 +92,41 @@ class FlatSetpoint:
     def __init__(self, model, reference):
         self.model = model
         self.reference = reference
-        self._ahead = None            # (t, at(t)) computed ahead by `prepare`
+        self._ahead = None   # (t, the reference's derivatives, at(t) or None) from `prepare`
 
     def at(self, t, model=None, d2=0.0, d4=0.0):
         """(x_d, b·u_d): desired state (6.126) and the input term of x4' that holds it (6.127).
 
         `model`, `d2`, `d4`: an estimated model and model-error forces (a controller that
-        corrects its model) in place of the nominal model; never from `prepare`'s value.
+        corrects its model) in place of the nominal model; `prepare`'s derivatives serve
+        both, its maps only the nominal model.
         """
-        if model is None:
-            ahead = self._ahead
-            if ahead is not None and ahead[0] == t:
-                return ahead[1]
-        y = self.reference.derivatives(t)
-        if hasattr(y, 'tolist'):
-            y = y.tolist()            # Python floats: the same arithmetic, ~3× cheaper
+        ahead = self._ahead
+        if ahead is not None and ahead[0] == t:
+            if model is None and ahead[2] is not None:
+                return ahead[2]
+            y = ahead[1]
+        else:
+            y = self._derivatives(t)
         if model is None:
             return self.model.flat_to_state(y), self.model.flat_to_input(y, t)
         return model.flat_to_state(y, d2), model.flat_to_input(y, t, d2, d4)
 
-    def prepare(self, t):
-        """Compute `at(t)` now and keep it for the call at that t.
+    def prepare(self, t, nominal=True):
+        """Compute the reference's derivatives at t now (with `nominal`, `at(t)` too).
 
-        The controller node does so for the next tick, after the command went out: off the
-        estimate→command path.
+        Kept for the call at that t: the controller node does so for the next tick, after
+        the command went out, off the estimate→command path. A controller that corrects its
+        model passes ``nominal=False`` (its maps need the next estimate).
         """
         self._ahead = None
-        self._ahead = (t, self.at(t))
+        y = self._derivatives(t)
+        maps = (self.model.flat_to_state(y), self.model.flat_to_input(y, t)) if nominal else None
+        self._ahead = (t, y, maps)
+
+    def _derivatives(self, t):
+        y = self.reference.derivatives(t)
+        return y.tolist() if hasattr(y, 'tolist') else y   # Python floats: ~3× cheaper maps
 
 
 def _finite(name, value):

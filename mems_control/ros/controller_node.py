@@ -137,7 +137,7 @@ class ControllerNode(LoopNode):
             self.tick_time = time.perf_counter() - t0
             self._publish_sp(self._write_sp(t_ns, self.ctrl.last_setpoint))
             if self.period_ns and not self.adaptive:   # the next tick's setpoint, in the gap
-                self.ctrl.setpoint.prepare((t_ns + self.period_ns) * 1e-9)
+                self.ctrl.prepare((t_ns + self.period_ns) * 1e-9)
             self.tick_done()
             if self.rho_worker is not None:
                 if self._rho_period is not None and self._rho_period.due(t_ns):

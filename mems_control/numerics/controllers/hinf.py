@@ -105,6 +105,10 @@ class HInfController:
         return rho_min(A, B, self.Q if Q is None else Q, self.r if r is None else r,
                        fast=True, pace=pace)
 
+    def prepare(self, t):
+        """Do the setpoint's work for time t ahead (`FlatSetpoint.prepare`)."""
+        self.setpoint.prepare(t, nominal=not self.estimated)
+
     def compute(self, t, x_hat):
         """Command u at time t from the estimate x̂ (6.112), saturated."""
         x_hat = np.asarray(x_hat, dtype=float)
