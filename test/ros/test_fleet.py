@@ -8,7 +8,7 @@ import yaml
 
 from mems_control.ros import fleet
 from mems_control.ros.collector import RunCollector
-from mems_control.ros.runtime import make_executor
+from mems_control.ros.runtime import close_ros, make_executor
 from mems_control.tools.session import LoopSession, _connected, prepare_params
 
 pytestmark = pytest.mark.ros
@@ -73,11 +73,7 @@ def fleet_run(tmp_path_factory):
         data = {ns: d['collector'].arrays() for ns, d in devices.items()}
         yield devices, data, tmp
     finally:
-        for nd in nodes:
-            ex.remove_node(nd)
-            nd.destroy_node()
-        ex.shutdown()
-        rclpy.shutdown(context=ctx)
+        close_ros(ex, nodes, ctx)
 
 
 def complete(collector, ticks):

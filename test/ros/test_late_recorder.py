@@ -11,6 +11,7 @@ from mems_control.ros.controller_node import ControllerNode
 from mems_control.ros.estimator_node import EstimatorNode
 from mems_control.ros.plant_node import PlantNode
 from mems_control.ros.recorder_node import RecorderNode
+from mems_control.ros.runtime import close_ros
 from mems_control.tools.bag_io import read_messages
 from mems_control.tools.session import prepare_params
 
@@ -71,11 +72,7 @@ def test_a_late_recorder_records_from_the_first_sample(tmp_path):
                      first.clock.sec * 10 ** 9 + first.clock.nanosec)
             assert stamp == 0, topic
     finally:
-        for nd in nodes:
-            ex.remove_node(nd)
-            nd.destroy_node()
-        ex.shutdown()
-        rclpy.shutdown(context=ctx)
+        close_ros(ex, nodes, ctx)
 
 
 def test_the_recorder_takes_clock_only_once_the_whole_loop_publishes(tmp_path):
@@ -124,8 +121,4 @@ def test_the_recorder_takes_clock_only_once_the_whole_loop_publishes(tmp_path):
         nodes.append(eager)
         assert eager.topics['/clock'].sub is not None
     finally:
-        for nd in nodes:
-            ex.remove_node(nd)
-            nd.destroy_node()
-        ex.shutdown()
-        rclpy.shutdown(context=ctx)
+        close_ros(ex, nodes, ctx)
