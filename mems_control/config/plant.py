@@ -50,8 +50,9 @@ def plant_params(model_name):
               'samples without a command.', 'int', lo=0, hi=1_000_000),
         Param('wait_for_recorder', '', 'Do not start before this node (a name in the '
               "plant's namespace, e.g. recorder, or fully qualified) subscribes every loop "
-              "topic and the plant's publishers have matched it: a recording from sample 0 "
-              "('': do not wait).", 'str', read_only=True),
+              "topic and the plant's publishers have matched it: with mems_recorder (it takes "
+              "clock last) a recording from sample 0 ('': do not wait).", 'str',
+              read_only=True),
         Param('start_delay', 0.2, 'Wall seconds to wait after the topics connect.', lo=0.0,
               hi=60.0, read_only=True),
         *loop_io_specs(),

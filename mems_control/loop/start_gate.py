@@ -11,7 +11,7 @@ estimator beside it and `clock` the estimator and the controller; the plant also
 that node subscribes every recorded loop topic (`RECORDED_TOPICS`, as the graph shows them)
 and its own publishers have matched every subscriber the graph shows, so that a recorder
 started after the plant still records from sample 0. The graph cannot show whether the
-recorder has matched the estimator's and the controller's publishers: the recorder takes
+recorder has matched the estimator's and the controller's publishers: `mems_recorder` takes
 `clock` only once it has (its `clock_last`), so waiting for it on `clock` waits for that.
 """
 RECORDED_TOPICS = ('measurement', 'true_state', 'clock', 'state_estimate', 'setpoint',

@@ -9,11 +9,13 @@ its publishers offer (`offered_qos_profiles`). A topic enters the bag with its f
 an entry `name:pkg/msg/Type` fixes a type, otherwise another topic is subscribed once the
 graph shows its type.
 
-With `clock_last` (the default) `clock` is subscribed only once every other recorded topic
-has a publisher matched: a lockstep plant waiting for this recorder (`wait_for_recorder`,
-which needs the recorder on every loop topic) then starts only when the estimator's and the
-controller's messages reach the bag too. The graph alone cannot tell the plant so: on a busy
-machine the recorder may match the controller's publishers seconds after the plant saw it.
+With `clock_last` (the default) `clock` is subscribed only once every other loop topic it
+records has a publisher matched (`recorded_topics.clock_waits_for`; a topic of the user's
+that never publishes holds nothing): a lockstep plant waiting for this recorder
+(`wait_for_recorder`, which needs the recorder on every loop topic) then starts only once the
+recorder has matched the estimator's and the controller's publishers, which on a busy
+machine came seconds after the plant saw the recorder on the graph. With use_sim_time rclpy
+subscribes `clock` itself, so the plant's gate no longer waits for that (a warning says so).
 
 The bag is rosbag2 metadata version 9 (`mems_control.ros.bag_writer`: MCAP by default,
 `storage:=sqlite3` as option), timestamps = receive time of the node's clock (wall time, or
@@ -23,28 +25,20 @@ point; SIGINT/SIGTERM close it completely (summary, metadata).
 
     ros2 run mems_control mems_recorder --ros-args -p output:=run1 [-p storage:=sqlite3]
 """
-import importlib
 import os
 import time
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from mems_control.ros.runtime import main_for
 from mems_control.config.schema import ConfigError, Param
 from mems_control.ros.parameters import ParameterSet
-from mems_control.ros.ros_io import NS_PER_S, loop_qos
+from mems_control.ros.recorded_topics import (CLOCK_TYPE, DEFAULT_TOPICS, clock_waits_for,
+                                              loop_name, message_class, parse_topics,
+                                              qos_dict)
+from mems_control.ros.ros_io import loop_qos
 
-# Topic (as the loop nodes name it) -> message type.
-LOOP_TOPIC_TYPES = {
-    'measurement': 'sensor_msgs/msg/JointState',
-    'voltage_command': 'sensor_msgs/msg/JointState',
-    'state_estimate': 'sensor_msgs/msg/JointState',
-    'setpoint': 'sensor_msgs/msg/JointState',
-    'true_state': 'sensor_msgs/msg/JointState',
-    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-    'clock': 'rosgraph_msgs/msg/Clock',
-}
-DEFAULT_TOPICS = tuple(LOOP_TOPIC_TYPES)
 STORAGE_CHOICES = ('mcap', 'sqlite3')
 
 
@@ -61,59 +55,12 @@ def recorder_params():
               read_only=True),
         Param('depth', 1000, 'Subscription queue depth.', 'int', lo=1, hi=1000000,
               read_only=True),
-        Param('clock_last', True, 'Subscribe clock only once every other recorded topic has '
-              'a publisher (a plant waiting for this recorder then records from sample 0).',
+        Param('clock_last', True, 'Subscribe clock only once every other recorded loop topic '
+              'has a publisher (a plant waiting for this recorder then records from sample 0).',
               'bool', read_only=True),
         Param('flush_period', 1.0, 'Wall seconds between checkpoints to disk (0: at close '
               'only, and at every full 1 MiB chunk).', lo=0.0, hi=3600.0, read_only=True),
     ]
-
-
-def parse_topics(entries):
-    """[(topic, type or None)] from 'topic' / 'topic:pkg/msg/Type' entries; ValueError if bad.
-
-    A loop topic's type is known by its last name, in any namespace ('/clock', '/dev1/clock').
-    """
-    out, seen = [], set()
-    for entry in entries:
-        name, sep, msgtype = entry.partition(':')
-        name = name.strip()
-        if not name:
-            raise ValueError(f'topics: empty topic name in {entry!r}')
-        if sep and msgtype.count('/') != 2:
-            raise ValueError(f'topics: type of {entry!r} must read pkg/msg/Type')
-        if name in seen:
-            raise ValueError(f'topics: {name!r} listed twice')
-        seen.add(name)
-        known = LOOP_TOPIC_TYPES.get(name) or LOOP_TOPIC_TYPES.get(name.rsplit('/', 1)[-1])
-        out.append((name, msgtype.strip() if sep else known))
-    return out
-
-
-def message_class(msgtype):
-    """Return the rclpy message class of 'pkg/msg/Type'."""
-    pkg, _, name = msgtype.split('/')
-    try:
-        return getattr(importlib.import_module(f'{pkg}.msg'), name)
-    except (ImportError, AttributeError):
-        raise ValueError(f'message type {msgtype!r} is not installed') from None
-
-
-def qos_dict(profile):
-    """Return an rclpy QoSProfile as the rosbag2 (version 9) metadata lists offered profiles."""
-    def dur(d):
-        ns = d.nanoseconds
-        return {'sec': ns // NS_PER_S, 'nsec': ns % NS_PER_S}
-
-    def name(policy):
-        return getattr(policy, 'name', 'unknown').lower()
-
-    return {'history': name(profile.history), 'depth': int(profile.depth),
-            'reliability': name(profile.reliability), 'durability': name(profile.durability),
-            'deadline': dur(profile.deadline), 'lifespan': dur(profile.lifespan),
-            'liveliness': name(profile.liveliness),
-            'liveliness_lease_duration': dur(profile.liveliness_lease_duration),
-            'avoid_ros_namespace_conventions': bool(profile.avoid_ros_namespace_conventions)}
 
 
 class _Topic:
@@ -156,17 +103,20 @@ class RecorderNode(Node):
             self.writer.open()
         except Exception as exc:  # OSError, sqlite3.Error
             raise ConfigError(f'cannot create bag {self.bag_path}: {exc}') from None
-        self._held = [t for t in self.topics.values()
-                      if v['clock_last'] and len(self.topics) > 1
-                      and t.msgtype == LOOP_TOPIC_TYPES['clock']
-                      and t.name.rsplit('/', 1)[-1] == 'clock']
+        self._held = [t for t in self.topics.values() if v['clock_last'] and len(self.topics) > 1
+                      and t.msgtype == CLOCK_TYPE and loop_name(t.name) == 'clock']
         for topic in self.topics.values():
             if topic.msgtype and topic not in self._held:
                 self._subscribe(topic)
         if any(t.msgtype is None for t in self.topics.values()):
             self._discovery = self.create_timer(0.5, self._discover)
-        if self._held:
-            self._hold = self.create_timer(0.02, self._release_clock)
+        if self._held:      # on a steady clock: ROS time stands still before /clock comes
+            self._hold = self.create_timer(0.05, self._release_clock,
+                                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+            if self.get_parameter('use_sim_time').value:
+                self.get_logger().warning('use_sim_time subscribes clock already: a plant '
+                                          'waiting for this recorder may start before it has '
+                                          "matched the loop's publishers")
         if v['flush_period'] > 0:
             self.create_timer(v['flush_period'], self.checkpoint)
         self.get_logger().info(f'recording {len(self.topics)} topics to {self.bag_path}')
@@ -210,9 +160,9 @@ class RecorderNode(Node):
             self.destroy_timer(self._discovery)
 
     def _release_clock(self):
-        """Subscribe the held clock once every other topic has a publisher matched."""
-        waiting = [t.name for t in self.topics.values() if t not in self._held
-                   and t.msgtype != '' and (t.sub is None or t.sub.get_publisher_count() < 1)]
+        """Subscribe the held clock once every other loop topic has a publisher matched."""
+        waiting = clock_waits_for({t.name: t.sub and t.sub.get_publisher_count()
+                                   for t in self.topics.values() if t not in self._held})
         if waiting:
             self.get_logger().info(f'{", ".join(h.name for h in self._held)} waits for '
                                    f'publishers on {", ".join(waiting)}',

@@ -10,6 +10,7 @@ from rclpy.parameter import Parameter
 from mems_control.ros.controller_node import ControllerNode
 from mems_control.ros.estimator_node import EstimatorNode
 from mems_control.ros.plant_node import PlantNode
+from mems_control.ros.recorded_topics import DEFAULT_TOPICS
 from mems_control.ros.recorder_node import RecorderNode
 from mems_control.ros.runtime import close_ros
 from mems_control.tools.bag_io import read_messages
@@ -80,7 +81,8 @@ def test_the_recorder_takes_clock_only_once_the_whole_loop_publishes(tmp_path):
 
     So a plant waiting for the recorder (it needs the recorder on every loop topic) cannot
     start before the recorder has matched the estimator's and the controller's publishers;
-    once those publish, the recorder subscribes /clock. `clock_last:=false` takes it at once.
+    once those publish, the recorder subscribes /clock (a recorded topic of the user's that
+    never publishes holds nothing). `clock_last:=false` takes it at once.
     """
     from diagnostic_msgs.msg import DiagnosticArray
     from rosgraph_msgs.msg import Clock
@@ -91,8 +93,9 @@ def test_the_recorder_takes_clock_only_once_the_whole_loop_publishes(tmp_path):
     nodes = []
     try:
         loop = rclpy.create_node('loop_publishers', context=ctx)
-        rec = RecorderNode(context=ctx, parameter_overrides=[
-            Parameter('output', value=str(tmp_path / 'bag'))])
+        rec = RecorderNode(context=ctx, parameter_overrides=[      # + a topic of the user's
+            Parameter('output', value=str(tmp_path / 'bag')),
+            Parameter('topics', value=[*DEFAULT_TOPICS, 'never_published:std_msgs/msg/Empty'])])
         nodes += [loop, rec]
         for nd in nodes:
             ex.add_node(nd)
