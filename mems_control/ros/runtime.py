@@ -99,15 +99,26 @@ def spin_until_finished(executor, node, stop, context, watch_period=0.05):
 def close_ros(executor, nodes, context):
     """Remove `nodes` from `executor`, destroy them, then shut down the executor and `context`.
 
-    `context` is the caller's own (a listener's or a benchmark's).
+    `context` is the caller's own (a listener's or a benchmark's). A node whose destruction
+    fails does not keep the others, the executor or the context open; its error is raised
+    after.
     """
     import rclpy
-    for nd in nodes:
-        executor.remove_node(nd)
-        nd.destroy_node()
-    executor.shutdown()
-    if context.ok():
-        rclpy.shutdown(context=context)
+    failed = None
+    try:
+        for nd in nodes:
+            executor.remove_node(nd)
+        for nd in nodes:
+            try:
+                nd.destroy_node()
+            except Exception as exc:      # a recorder's close (disk full): the rest still go
+                failed = failed or exc
+    finally:
+        executor.shutdown()
+        if context.ok():
+            rclpy.shutdown(context=context)
+    if failed is not None:
+        raise failed
 
 
 def freeze_heap():
