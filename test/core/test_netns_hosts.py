@@ -44,3 +44,26 @@ def test_hosts_targets():
     out = hosts_targets({'error': 'lockstep run failed'})     # a failed run: loudly not met
     assert set(out) == {'hosts_realtime_500hz_in_time', 'hosts_lockstep_equal'}
     assert not any(v['met'] for v in out.values())
+
+
+def test_lockstep_run_raises_on_a_bag_still_incomplete_after_its_attempts(monkeypatch, tmp_path):
+    """Sample 0 stalls are made again; an incomplete bag is an error naming it, not a return."""
+    import pytest
+
+    from mems_control.tools.bench import hosts
+    runs = []
+
+    def once(bag, *args):
+        runs.append(bag)
+        (tmp_path / 'bag').mkdir(exist_ok=True)
+        stalled = len(runs) == 1                   # the first: sample 0 got no command
+        return stalled, {'plant': 0}, {'plant': hosts.SAMPLE_0 + 'within 10.0 s' if stalled
+                                       else 'finished'}
+    monkeypatch.setattr(hosts, '_lockstep_once', once)
+    monkeypatch.setattr(hosts, 'complete', lambda bag: False)
+    with pytest.raises(RuntimeError, match='the bag lacks messages of the loop.*attempt 2'):
+        hosts.lockstep_run(str(tmp_path / 'bag'), 1.0, 11, 21)
+    assert len(runs) == 2
+    monkeypatch.setattr(hosts, 'complete', lambda bag: True)
+    runs.clear()
+    assert hosts.lockstep_run(str(tmp_path / 'bag'), 1.0, 11, 21)['attempts'] == 2

@@ -164,18 +164,18 @@ def test_setpoint_prepared_ahead_is_the_same_and_only_for_its_time():
 def test_setpoint_prepared_for_an_estimated_model_is_the_same():
     """`prepare(t, nominal=False)` then `at(t, model, d2, d4)`: a fresh setpoint's values.
 
-    The derivatives kept serve an estimated model (other θ, model-error forces); the
-    nominal maps are not computed ahead then, and `at(t)` still gives the nominal values.
+    The derivatives kept serve an estimated model (other θ, model-error forces) after either
+    kind of `prepare`, and `at(t)` still gives the nominal values; a t prepared for another
+    tick is not used.
     """
     ref = Reference('sines', 0.1, [0.5, 0.2], [0.7, 2.3], [0.0, 1.0])
     nominal = make_model('vdp_duffing')
     sp, fresh = (FlatSetpoint(nominal, ref) for _ in range(2))
-    for k in range(100):
+    for k in range(120):
         t = k * 0.01
         model = nominal.with_theta([0.9 + 0.002 * k, 1.1, 0.95, 1.05, 0.3])
         d2, d4 = 0.01 * math.sin(k), -0.02 * math.cos(k)
-        sp.prepare(t, nominal=False)
-        assert sp._ahead[2] is None
+        sp.prepare(t + (0.01 if k % 4 == 3 else 0.0), nominal=k % 2 == 0)
         (x_d, ff), (x_ref, ff_ref) = sp.at(t, model, d2, d4), fresh.at(t, model, d2, d4)
         assert np.array_equal(x_d, x_ref) and ff == ff_ref
         (x_d, ff), (x_ref, ff_ref) = sp.at(t), fresh.at(t)

@@ -81,8 +81,8 @@ def lockstep_run(bag, duration, seed, domain, scenario='vdp_duffing', node_prefi
     sample 0 got no command (a start-up race of the DDS matching: the plant sees the
     controller's publisher before that publisher has matched the plant's subscription) is
     made again, at most `attempts` times in all; any other miss, a process that fails, a bag
-    without a command for every measurement, or a plant not done within `timeout` s, is a
-    RuntimeError with the end of each stderr.
+    without a loop topic or a command for a measurement (`complete`), or a plant not done
+    within `timeout` s, is a RuntimeError with the end of each stderr.
     """
     from mems_control.config.files import resolve_scenario
     params_file = resolve_scenario(scenario)
