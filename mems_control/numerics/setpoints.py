@@ -120,9 +120,9 @@ class FlatSetpoint:
         model passes ``nominal=False`` (its maps need the next estimate).
         """
         self._ahead = None
-        y = self._derivatives(t)
-        maps = (self.model.flat_to_state(y), self.model.flat_to_input(y, t)) if nominal else None
-        self._ahead = (t, y, maps)
+        self._ahead = (t, self._derivatives(t), None)
+        if nominal:           # `at` maps the derivatives just kept
+            self._ahead = (t, self._ahead[1], self.at(t))
 
     def _derivatives(self, t):
         y = self.reference.derivatives(t)
