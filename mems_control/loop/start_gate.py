@@ -25,6 +25,26 @@ def full_name(name, namespace):
     return f'{namespace.rstrip("/")}/{name}'
 
 
+def loop_topic(name):
+    """Return the loop topic a resolved or given name is ('/dev1/clock': 'clock'), or None."""
+    if name in RECORDED_TOPICS:
+        return name
+    last = name.rsplit('/', 1)[-1]
+    return last if last in RECORDED_TOPICS else None
+
+
+def clock_waits_for(matched):
+    """Return the loop topics a recorder's clock still waits for (sorted names).
+
+    The recorder's side of the gate: it subscribes `clock` last, once each other loop topic
+    it records has a publisher matched. `matched`: {resolved name: publishers its
+    subscription has matched, None without one}. Only the loop's own topics count (a topic
+    of the user's that never publishes holds nothing), the clock itself excepted.
+    """
+    return sorted(name for name, n in matched.items()
+                  if loop_topic(name) not in (None, 'clock') and not n)
+
+
 def missing_recorder_topics(recorder, subscribers_of, topics=RECORDED_TOPICS):
     """Return the topics that `recorder` (fully qualified) does not subscribe yet.
 

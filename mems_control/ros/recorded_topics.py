@@ -1,13 +1,14 @@
 """What the recorder records: the loop topics' types, the `topics` entries, QoS as metadata.
 
-`parse_topics` reads the recorder's `topics` parameter; `clock_waits_for` is the rule of its
-`clock_last`: the loop topics (by last name) whose subscription has no publisher matched yet.
+`parse_topics` reads the recorder's `topics` parameter; a loop topic is known by its last
+name (`loop.start_gate.loop_topic`, where the rule of the recorder's `clock_last` is too).
 """
 import importlib
 
+from mems_control.loop.start_gate import loop_topic
 from mems_control.ros.ros_io import NS_PER_S
 
-# Topic (as the loop nodes name it) -> message type.
+# Topic (as the loop nodes name it) -> message type: the topics of start_gate.RECORDED_TOPICS.
 LOOP_TOPIC_TYPES = {
     'measurement': 'sensor_msgs/msg/JointState',
     'voltage_command': 'sensor_msgs/msg/JointState',
@@ -19,14 +20,6 @@ LOOP_TOPIC_TYPES = {
 }
 DEFAULT_TOPICS = tuple(LOOP_TOPIC_TYPES)
 CLOCK_TYPE = LOOP_TOPIC_TYPES['clock']
-
-
-def loop_name(name):
-    """Return the loop topic a resolved or given name is ('/dev1/clock': 'clock'), or None."""
-    if name in LOOP_TOPIC_TYPES:
-        return name
-    last = name.rsplit('/', 1)[-1]
-    return last if last in LOOP_TOPIC_TYPES else None
 
 
 def parse_topics(entries):
@@ -45,20 +38,9 @@ def parse_topics(entries):
         if name in seen:
             raise ValueError(f'topics: {name!r} listed twice')
         seen.add(name)
-        known = LOOP_TOPIC_TYPES.get(loop_name(name))
+        known = LOOP_TOPIC_TYPES.get(loop_topic(name))
         out.append((name, msgtype.strip() if sep else known))
     return out
-
-
-def clock_waits_for(matched):
-    """Return the loop topics the recorder's clock still waits for (sorted names).
-
-    `matched`: {resolved name: publishers its subscription has matched, None without one}.
-    Only the loop's own topics count (a topic of the user's that never publishes holds
-    nothing), the clock itself excepted.
-    """
-    return sorted(name for name, n in matched.items()
-                  if loop_name(name) not in (None, 'clock') and not n)
 
 
 def message_class(msgtype):

@@ -10,7 +10,7 @@ an entry `name:pkg/msg/Type` fixes a type, otherwise another topic is subscribed
 graph shows its type.
 
 With `clock_last` (the default) `clock` is subscribed only once every other loop topic it
-records has a publisher matched (`recorded_topics.clock_waits_for`; a topic of the user's
+records has a publisher matched (`loop.start_gate.clock_waits_for`; a topic of the user's
 that never publishes holds nothing): a lockstep plant waiting for this recorder
 (`wait_for_recorder`, which needs the recorder on every loop topic) then starts only once the
 recorder has matched the estimator's and the controller's publishers, which on a busy
@@ -34,9 +34,9 @@ from rclpy.node import Node
 from mems_control.ros.runtime import main_for
 from mems_control.config.schema import ConfigError, Param
 from mems_control.ros.parameters import ParameterSet
-from mems_control.ros.recorded_topics import (CLOCK_TYPE, DEFAULT_TOPICS, clock_waits_for,
-                                              loop_name, message_class, parse_topics,
-                                              qos_dict)
+from mems_control.loop.start_gate import clock_waits_for, loop_topic
+from mems_control.ros.recorded_topics import (CLOCK_TYPE, DEFAULT_TOPICS, message_class,
+                                              parse_topics, qos_dict)
 from mems_control.ros.ros_io import loop_qos
 
 STORAGE_CHOICES = ('mcap', 'sqlite3')
@@ -104,7 +104,7 @@ class RecorderNode(Node):
         except Exception as exc:  # OSError, sqlite3.Error
             raise ConfigError(f'cannot create bag {self.bag_path}: {exc}') from None
         self._held = [t for t in self.topics.values() if v['clock_last'] and len(self.topics) > 1
-                      and t.msgtype == CLOCK_TYPE and loop_name(t.name) == 'clock']
+                      and t.msgtype == CLOCK_TYPE and loop_topic(t.name) == 'clock']
         for topic in self.topics.values():
             if topic.msgtype and topic not in self._held:
                 self._subscribe(topic)

@@ -1,5 +1,6 @@
 """The plant's start gate: its loop and a recorder (no ROS)."""
-from mems_control.loop.start_gate import (RECORDED_TOPICS, full_name, missing_recorder_topics,
+from mems_control.loop.start_gate import (RECORDED_TOPICS, clock_waits_for, full_name,
+                                          loop_topic, missing_recorder_topics,
                                           plant_links_missing, unlinked_loop_topics,
                                           unmatched_publishers)
 
@@ -47,3 +48,18 @@ def test_a_recorder_alone_does_not_open_the_plant_gate():
     assert plant_links_missing(1, 1, 1, recorder=True) == ['clock', 'measurement']
     assert plant_links_missing(2, 2, 1, recorder=True) == ['clock']
     assert plant_links_missing(2, 3, 1, recorder=True) == []
+
+
+def test_a_loop_topic_is_known_by_its_last_name():
+    assert [loop_topic(n) for n in ('clock', '/clock', '/dev1/clock', '/diagnostics',
+                                    '/dev1/diagnostics', 'other')] == [
+        'clock', 'clock', 'clock', '/diagnostics', None, None]
+
+
+def test_the_clock_waits_only_for_loop_topics_without_a_publisher():
+    """Loop topics (any namespace) without a matched publisher hold the clock; others never."""
+    matched = {'/dev1/measurement': 1, '/dev1/state_estimate': 0, '/dev1/setpoint': None,
+               '/diagnostics': 2, '/dev1/clock': 0, '/never_published': 0, '/other': None}
+    assert clock_waits_for(matched) == ['/dev1/setpoint', '/dev1/state_estimate']
+    matched.update({'/dev1/state_estimate': 1, '/dev1/setpoint': 3})
+    assert clock_waits_for(matched) == []

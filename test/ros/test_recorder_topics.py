@@ -1,7 +1,8 @@
 """The recorder knows the loop topics' types by name, in any namespace."""
 import pytest
 
-from mems_control.ros.recorded_topics import clock_waits_for, parse_topics
+from mems_control.loop.start_gate import RECORDED_TOPICS
+from mems_control.ros.recorded_topics import LOOP_TOPIC_TYPES, parse_topics
 
 
 def test_loop_topic_types_are_known_by_their_last_name():
@@ -20,10 +21,6 @@ def test_a_topic_listed_twice_is_refused():
         parse_topics(['clock', 'clock'])
 
 
-def test_the_clock_waits_only_for_loop_topics_without_a_publisher():
-    """Loop topics (any namespace) without a matched publisher hold the clock; others never."""
-    matched = {'/dev1/measurement': 1, '/dev1/state_estimate': 0, '/dev1/setpoint': None,
-               '/diagnostics': 2, '/dev1/clock': 0, '/never_published': 0, '/other': None}
-    assert clock_waits_for(matched) == ['/dev1/setpoint', '/dev1/state_estimate']
-    matched.update({'/dev1/state_estimate': 1, '/dev1/setpoint': 3})
-    assert clock_waits_for(matched) == []
+def test_the_types_cover_the_loop_topics_the_plant_waits_for():
+    """One list of the loop's topics: every one the plant's gate needs has its type here."""
+    assert set(LOOP_TOPIC_TYPES) == set(RECORDED_TOPICS)
