@@ -184,7 +184,10 @@ def test_three_processes_complete_a_short_scenario(tmp_path, node_processes, ros
     rclpy.init(context=ctx)
     node = Node('listener', context=ctx)
     got = []
-    node.create_subscription(JointState, 'voltage_command', lambda m: got.append(m), 100)
+    # The listener is outside the lockstep gate: the loop runs as fast as its three nodes and a
+    # listener that falls more than a keep-last history behind loses the oldest commands. Both
+    # histories (the controller's writer, this reader) hold the whole run of 300 commands.
+    node.create_subscription(JointState, 'voltage_command', lambda m: got.append(m), 1000)
     from rclpy.executors import SingleThreadedExecutor
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
@@ -195,7 +198,8 @@ def test_three_processes_complete_a_short_scenario(tmp_path, node_processes, ros
                 # The 300 lockstep steps take well under a second now; when Fast DDS misses
                 # the first burst of participant announcements the next comes ~3 s later:
                 # wait past it.
-                extra = {'duration': 3.0, 'start_delay': 4.0} if name == 'plant' else {}
+                extra = ({'duration': 3.0, 'start_delay': 4.0} if name == 'plant' else
+                         {'qos_depth': 1000} if name == 'controller' else {})
                 procs.start(name, *ros_args(params_file, extra))
             t0 = time.monotonic()
             while procs['plant'].running and time.monotonic() - t0 < 90:
@@ -209,8 +213,12 @@ def test_three_processes_complete_a_short_scenario(tmp_path, node_processes, ros
                 procs[name].wait(timeout=20)
                 procs[name].assert_clean_exit()
             assert 'simulation finished at t=3.0000' in procs['plant'].stderr()
-        # The listener may miss the first commands while it discovers the others.
+        # The listener may miss the first commands while it discovers the others; once matched
+        # it misses none: one command per sample, in order, to the last (t = 2.99).
         assert len(got) >= 200
+        stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in got])
+        np.testing.assert_allclose(np.diff(stamps), 0.01, atol=1e-9)
+        assert abs(stamps[-1] - 2.99) < 1e-9
         u = np.array([m.effort[0] for m in got])
         assert np.all(np.isfinite(u))
     finally:
