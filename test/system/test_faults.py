@@ -56,6 +56,11 @@ BOUND = 0.02                  # acceptance bound of x1 (test_hinf_loop.TRACKING_
 WINDOW = 1.0                  # simulated units of the tracking RMS
 RECOVERY = 25.0               # simulated units (module docstring)
 OUTAGE = 2.0                  # wall seconds a killed node stays dead
+# the controller stays dead longer: after its SIGKILL Fast DDS can hold the estimator's writer
+# on the dead reader's shared-memory port (its health check, 1 s by default, longer on a
+# loaded machine: seen as 0.84 s without estimates from 1 s after the kill); the estimates
+# are judged in the last second of the outage
+CONTROLLER_OUTAGE = 3.0
 STARTUP_WALL = 90.0           # wall bound on start-up and discovery (a loaded 2-core machine)
 RUN_WALL = 90.0               # wall bound on a convergence or a recovery
 NODES = ('controller', 'estimator', 'plant')
@@ -364,12 +369,11 @@ def test_controller_killed_plant_holds_estimator_continues_then_recovers(loop):
     # here: one of the listener's last commands or within a tick's change of the newest
     held = float(holding.values['u'])
     assert held in recent or abs(held - recent[-1]) <= 0.5, (held, recent)
-    loop.spin_for(max(0.0, OUTAGE - (time.monotonic() - kill_wall)))
+    loop.spin_for(max(0.0, CONTROLLER_OUTAGE - (time.monotonic() - kill_wall)))
     # the estimator kept estimating from the measurements (the held command as input) while
-    # no controller ran: every tick of the outage's second half has its estimate. (In the
-    # first second after a SIGKILL, Fast DDS may hold a writer up to ~1 s on the dead
-    # reader's shared-memory port: seen once as 91 samples without an estimate.)
-    settled = kill_wall + OUTAGE / 2
+    # no controller ran: every tick of the outage's last second has its estimate (before it,
+    # the shared-memory hold above; the longest gap is reported)
+    settled = kill_wall + CONTROLLER_OUTAGE - 1.0
     ticks = sorted(c.t_ns for c in lis.clock if c.wall >= settled)
     restart_wall = loop.start('controller')
     during = [s.t_ns for s in lis.estimates
@@ -384,7 +388,10 @@ def test_controller_killed_plant_holds_estimator_continues_then_recovers(loop):
     assert resumed.stamp_ns > last_cmd.t_ns and resumed.level == DiagnosticStatus.OK
     recovery, recovered_wall = loop.await_recovery(resumed.stamp_ns)
     loop.finish()
+    walls = [kill_wall, *sorted(s.wall for s in lis.estimates
+                                if kill_wall <= s.wall < restart_wall), restart_wall]
     fig.update(held_u=float(holding.values['u']), estimates_during_outage=len(during),
+               wall_longest_estimate_gap=max(b - a for a, b in zip(walls, walls[1:])),
                ticks_during_outage=len(ticks),
                hold_detect_sim=float(holding.values['t']) - last_cmd.t_ns * 1e-9,
                wall_kill_to_holding_diag=holding.wall - kill_wall,
