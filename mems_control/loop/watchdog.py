@@ -19,7 +19,15 @@ of the last estimate at the latest /clock, in sample periods, the safe state is 
 * UNKNOWN and a > `periods`: the period count alone.
 
 A lapse of liveliness while the estimates come on time (a busy machine delays the
-middleware's assertions too) is no trip. `periods` 0 turns the watchdog off.
+middleware's assertions too) is no trip. Nor is one across the controller's own silence: an
+event after more than the lease plus the plant's pace (the wall interval of the last two
+/clock ticks) without any (`silent_gaps`: the whole machine or this process paused; a shared
+VM's steal time does that for up to 100 ms) restarts a waiting sample's wait when the link
+was not LOST before it, so the estimator's lapse must then last a lease of the controller's
+own hearing. A link LOST before the gap (a lockstep plant waiting out its timeout) keeps its
+wait. An idle controller cannot tell its silence from a pause, so while a LOST link has a
+sample waiting that no event may come to judge (`recheck_due`), the node looks again a lease
+later (`recheck`). `periods` 0 turns the watchdog off.
 
 While safe, every /clock tick's sample is answered with the safe command
 (`command_guard.safe_value`): 0 (`zero`) or the last command computed from an estimate decayed
@@ -62,6 +70,9 @@ class Watchdog:
         self.period_ns = None
         self.max_age_periods = 0.0    # the oldest estimate a tick found (alive or not)
         self.late_ticks = 0           # ticks that found the estimate overdue and waited
+        self.clock_wall_ns = None     # wall time of the latest /clock
+        self.pace_ns = None           # ... and wall interval of the last two
+        self.silent_gaps = 0          # events after the controller's own silence (_heard)
 
     def configure(self, periods, mode, decay, late_periods=None):
         """Take new settings (runtime parameters), applied from the next event.
@@ -104,12 +115,28 @@ class Watchdog:
                 and self.waiting_since_ns is not None and self.clock_ns > self.waiting_ns
                 and self.now_ns - self.waiting_since_ns > self.dead_wall_ns)
 
+    def _heard(self, now_ns):
+        """Take an event at wall now_ns; tell whether it ends the controller's own silence.
+
+        Silence: no event for more than the lease plus the plant's pace. A waiting sample's
+        wait then restarts at now_ns unless the link was LOST before it.
+        """
+        if self.dead_wall_ns is None or now_ns is None or self.now_ns is None:
+            return False
+        if now_ns - self.now_ns <= self.dead_wall_ns + (self.pace_ns or 0):
+            return False
+        self.silent_gaps += 1
+        if self.state != LOST and self.waiting_since_ns is not None:
+            self.waiting_since_ns = now_ns
+        return True
+
     def estimate(self, t_ns, now_ns=None):
         """Take an accepted estimate stamped t_ns (received at wall `now_ns`).
 
         Returns (answer, change); `answer` is False when a safe command has answered that
         sample already (the estimate is superseded).
         """
+        self._heard(now_ns)
         self.last_estimate_ns, self.now_ns = t_ns, now_ns
         newest = self.clock_ns is None or t_ns >= self.clock_ns
         self.waiting_since_ns = None if newest else now_ns
@@ -130,6 +157,9 @@ class Watchdog:
         `period_ns` is the sample period (None while unknown: never stale); `now_ns` the wall
         time.
         """
+        if not self._heard(now_ns) and now_ns is not None and self.clock_wall_ns is not None:
+            self.pace_ns = now_ns - self.clock_wall_ns
+        self.clock_wall_ns = now_ns
         self.clock_ns, self.period_ns, self.now_ns = t_ns, period_ns, now_ns
         if self.waiting_since_ns is None and (self.last_estimate_ns is None
                                               or t_ns > self.last_estimate_ns):
@@ -149,11 +179,31 @@ class Watchdog:
         Returns (safe command for the latest /clock sample or None, change): a LOST link
         whose estimate is overdue goes safe at once, without waiting for the next tick.
         """
+        self._heard(now_ns)
         self.state, self.now_ns = state, now_ns
         t_ns = self.clock_ns
         if self.safe or t_ns is None or not self.stale(t_ns, self.period_ns):
             return None, None
         return self._safe_answer(t_ns)
+
+    def recheck_due(self):
+        """Tell whether a LOST link's waiting sample (a newer /clock came) is not yet dead.
+
+        The node then calls `recheck` a lease later, in case no event comes meanwhile.
+        """
+        return (self.state == LOST and not self.safe and self.dead_wall_ns is not None
+                and self.waiting_since_ns is not None and self.clock_ns is not None
+                and self.clock_ns > self.waiting_ns)
+
+    def recheck(self, now_ns):
+        """Judge the link again at wall now_ns, no event having come (a timer of the node).
+
+        Returns what `link` returns.
+        """
+        self.now_ns = now_ns
+        if self.safe or not self.stale(self.clock_ns, self.period_ns):
+            return None, None
+        return self._safe_answer(self.clock_ns)
 
     def _safe_answer(self, t_ns):
         change = None

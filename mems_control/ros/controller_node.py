@@ -9,7 +9,8 @@ estimate (`x v q y_ddot e1_tilde`) and never the plant's ζ or r_e.
 The node follows the plant's `clock`; its watchdog (`loop.watchdog`, both methods) answers each
 tick with the safe command while no estimate comes for more than `watchdog_periods` periods
 (`watchdog_late_periods` while the estimator's liveliness on `estimator_alive` is asserted; a
-lapsed one with an overdue estimate at once: `ros.estimator_link`);
+lapsed one with an overdue estimate at once, or a lease after the controller's own silence,
+looked at again by a timer if no event comes: `ros.estimator_link`);
 entering and leaving are announced on /diagnostics at once (level ERROR while safe, message
 `safe state: ...`). A /clock that goes back (a restarted plant) resets the controller (stamp
 gate, watchdog, warm starts, adaptive weights and reference). Estimates stamped more than
@@ -85,6 +86,9 @@ class ControllerNode(LoopNode):
         self.create_subscription(JointState, 'state_estimate', self._on_estimate, self.qos,
                                  raw=fast_io.raw())
         self._alive = EstimatorLink(self)
+        # a LOST link's waiting sample judged again a lease later if no event comes first
+        self._recheck_timer = self.create_timer(LIVELINESS_LEASE_S + 1e-3, self._on_recheck)
+        self._recheck_timer.cancel()
         self.follow_clock()
         sim_time = self.sim_time_periods(v)
         self._rho_period = None
@@ -99,7 +103,7 @@ class ControllerNode(LoopNode):
         self.announce_ready(f'{self.method} on state_estimate -> voltage_command')
 
     def release_objects(self):
-        self.ctrl = self.watchdog = self._rho_period = None
+        self.ctrl = self.watchdog = self._rho_period = self._recheck_timer = None
 
     def _apply(self, v):
         if self.ctrl is None:
@@ -143,14 +147,14 @@ class ControllerNode(LoopNode):
                 if self._rho_period is not None and self._rho_period.due(t_ns):
                     self.rho_worker.submit(self.ctrl)
                 self.rho_worker.tick_gap()
-        self._announce(change)
+        self._after_watchdog(change)
 
     def on_clock(self, t_ns):
         u, change = self.watchdog.clock(t_ns, self.period_ns, time.monotonic_ns())
         if u is not None:
             self.last_stamp_ns = t_ns
             self._publish_cmd(self._write_cmd(t_ns, (u,)))
-        self._announce(change)
+        self._after_watchdog(change)
 
     def on_link(self, state):
         """Take what is known of the estimator now (`EstimatorLink`): dead goes safe at once."""
@@ -163,7 +167,17 @@ class ControllerNode(LoopNode):
         if u is not None:
             self.last_stamp_ns = self.watchdog.answered_ns
             self._publish_cmd(self._write_cmd(self.last_stamp_ns, (u,)))
-        self._announce(change)
+        self._after_watchdog(change)
+
+    def _on_recheck(self):
+        self._recheck_timer.cancel()
+        if not self.active:
+            return
+        u, change = self.watchdog.recheck(time.monotonic_ns())
+        if u is not None:
+            self.last_stamp_ns = self.watchdog.answered_ns
+            self._publish_cmd(self._write_cmd(self.last_stamp_ns, (u,)))
+        self._after_watchdog(change)
 
     def on_clock_inactive(self, t_ns):
         """Inactive (deactivated, or configured without autostart): the safe command."""
@@ -175,7 +189,13 @@ class ControllerNode(LoopNode):
     def on_clock_reset(self, t_ns):
         super().on_clock_reset(t_ns)
         self.ctrl.reset()
-        self._announce(self.watchdog.reset())
+        self._after_watchdog(self.watchdog.reset())
+
+    def _after_watchdog(self, change):
+        """After a watchdog event: arm the recheck when due, announce the change."""
+        if self.watchdog.recheck_due() and self._recheck_timer.is_canceled():
+            self._recheck_timer.reset()
+        self._announce(change)
 
     def _announce(self, change):
         """Announce a safe state entered or left: /diagnostics at once, a log line.
@@ -204,7 +224,7 @@ class ControllerNode(LoopNode):
                        'superseded_estimates': wd.superseded, 'estimator_link': wd.state,
                        'safe_entries_lost': wd.dead_entries,
                        'max_estimate_age_periods': wd.max_age_periods,
-                       'late_ticks': wd.late_ticks})
+                       'late_ticks': wd.late_ticks, 'silent_gaps': wd.silent_gaps})
         level = OK
         if not self.adaptive:
             values.update({'rho': self.ctrl.rho, 'rho_min': self.rho_worker.rho_min,

@@ -336,3 +336,91 @@ def answered_at(wd, k, u, now_ns):
     if answer:
         wd.commanded(k * TS, u)
     return answer, change
+
+
+def test_a_pause_of_the_whole_machine_is_no_trip_and_a_dead_estimator_is_found_after_it():
+    """1 kHz, lease 6 ms: sample 3 waits when every process pauses 100 ms (a VM's steal).
+
+    After it the lapsed liveliness (LOST) and the plant's next tick come first: the controller
+    heard nothing for the pause, so the wait restarts there and no entry follows; the
+    estimate then answers. A second such wait, the estimator now dead, trips a lease after
+    the resume's restart, not at once.
+    """
+    wd = Watchdog(PassThrough(), periods=4, late_periods=50, dead_wall_ns=6 * MS)
+    wd.link(ALIVE, 0)
+    for k in range(3):
+        wd.clock(k * TS, TS if k else None, k * MS)
+        answered_at(wd, k, 0.5, k * MS + MS // 2)
+    wd.clock(3 * TS, TS, 3 * MS)                 # sample 3 waits from 3 ms; the pause
+    assert wd.link(LOST, 103 * MS) == (None, None) and wd.silent_gaps == 1
+    assert wd.clock(4 * TS, TS, 103 * MS + MS // 10) == (None, None)
+    assert answered_at(wd, 3, 0.5, 104 * MS) == (True, None)
+    wd.link(ALIVE, 104 * MS + MS // 10)
+    assert answered_at(wd, 4, 0.5, 104 * MS + MS // 5) == (True, None)
+    assert wd.entries == 0 and not wd.safe
+    for k in range(5, 8):                        # the loop's pace again, 1 ms
+        wd.clock(k * TS, TS, (100 + k) * MS)
+        answered_at(wd, k, 0.5, (100 + k) * MS + MS // 2)
+    wd.clock(8 * TS, TS, 108 * MS)               # sample 8 waits from 108 ms; pause again
+    assert wd.link(LOST, 208 * MS) == (None, None) and wd.silent_gaps == 2
+    for k in range(9, 14):                       # the estimator is dead: waits 1..5 ms
+        assert wd.clock(k * TS, TS, (200 + k) * MS) == (None, None), k
+    assert wd.clock(14 * TS, TS, 214 * MS + MS // 2) == (0.0, ENTERED)   # 6.5 ms > 6
+    assert wd.dead_entries == 1
+
+
+def test_without_the_pause_the_same_wait_trips_at_once():
+    """The sequence above with the controller hearing ticks through the wait: dead at once."""
+    wd = Watchdog(PassThrough(), periods=4, late_periods=50, dead_wall_ns=6 * MS)
+    wd.link(ALIVE, 0)
+    for k in range(3):
+        wd.clock(k * TS, TS if k else None, k * MS)
+        answered_at(wd, k, 0.5, k * MS + MS // 2)
+    wd.clock(3 * TS, TS, 3 * MS)
+    for k in range(1, 100):                      # a silent estimator, the controller awake
+        wd.link(LOST if k > 5 else ALIVE, (3 + k) * MS)
+    assert wd.link(LOST, 103 * MS) == (None, None)   # no newer tick yet: lockstep-like wait
+    assert wd.clock(4 * TS, TS, 103 * MS + MS // 10) == (0.0, ENTERED)
+    assert wd.silent_gaps == 0
+
+
+def waiting_at_sample_1(periods=4):
+    """Return a watchdog (lease 6 ms, alive): sample 0 answered, sample 1 waiting from 1 ms."""
+    wd = Watchdog(PassThrough(), periods=periods, late_periods=50, dead_wall_ns=6 * MS)
+    wd.link(ALIVE, 0)
+    wd.clock(0, None, 0)
+    answered_at(wd, 0, 0.5, MS // 2)
+    wd.clock(TS, TS, MS)
+    return wd
+
+
+def test_lockstep_timeout_gap_keeps_a_lost_links_wait():
+    """A gap after the link was LOST (the plant waiting out its timeout) restarts nothing."""
+    wd = waiting_at_sample_1()
+    wd.link(LOST, 7 * MS)
+    assert wd.clock(2 * TS, TS, 1001 * MS) == (0.0, ENTERED) and wd.silent_gaps == 1
+
+
+def test_an_idle_controller_rechecks_a_lost_link_a_lease_after_its_silence():
+    """No event after the gap: the recheck finds the estimator dead a lease later.
+
+    A realtime plant's ticks stopped (samples 2..8 wait, the link alive); the estimator dies
+    and its LOST comes after 50 ms without events: the wait restarts, the recheck is due, and
+    judged within the lease nothing happens, after it the latest sample gets the safe command.
+    Lockstep (no newer /clock than the waiting sample) has no recheck: the plant's next tick
+    judges it.
+    """
+    wd = Watchdog(PassThrough(), periods=2, late_periods=50, dead_wall_ns=6 * MS)
+    wd.link(ALIVE, 0)
+    for k in range(9):
+        wd.clock(k * TS, TS if k else None, k * MS)
+        if k < 2:
+            answered_at(wd, k, 0.5, k * MS + MS // 2)
+    assert not wd.recheck_due()
+    assert wd.link(LOST, 58 * MS) == (None, None) and wd.recheck_due()
+    assert wd.recheck(63 * MS) == (None, None)              # 5 ms since the restart
+    assert wd.recheck(65 * MS) == (0.0, ENTERED)            # 7 ms: dead
+    assert wd.answered_ns == 8 * TS and not wd.recheck_due()
+    lockstep = waiting_at_sample_1(periods=2)
+    lockstep.link(LOST, 60 * MS)
+    assert not lockstep.recheck_due()

@@ -237,7 +237,8 @@ def test_late_estimate_of_a_live_estimator_is_waited_for_a_dead_one_goes_safe_at
     waited for), unless the liveliness lapsed meanwhile (a busy machine delays the
     middleware's assertions: then the lapse with the overdue estimate is dead, by the rule
     the core tests hold exactly). The writer destroyed (the estimator gone): the latest
-    sample is answered with the safe command at once, with no further /clock.
+    sample is answered with the safe command with no further /clock (at once, or after the
+    controller's own silence a lease later, by its recheck timer).
     """
     from std_msgs.msg import Empty
     from mems_control.ros.loop_node import ALIVE_TOPIC, liveliness_qos
