@@ -8,6 +8,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from mems_control.tools.session import LoopSession, prepare_params
 
 SECTIONS = ('machine', 'riccati', 'riccati_1khz', 'controller_tick', 'kf_step', 'lockstep',
@@ -93,3 +95,14 @@ def test_mems_bench_help(node_env):
                           timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert '--soak' in proc.stdout and '--json' in proc.stdout
+
+
+@pytest.mark.parametrize('args, says', [(['--pause', '0.05', '0.3'], '--soak'),
+                                        (['--soak', '60', '--pause', '0.3', '0.05'], 'shorter')])
+def test_mems_bench_refuses_a_pause_it_cannot_make(node_env, args, says):
+    """`--pause` without `--soak`, or not shorter than its period: one line, exit 2, no run."""
+    proc = subprocess.run([sys.executable, '-m', 'mems_control.tools.cli.main', 'bench', *args],
+                          env=node_env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and proc.stdout == ''
+    assert proc.stderr.startswith('mems: error: ') and says in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr

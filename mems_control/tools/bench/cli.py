@@ -14,6 +14,7 @@ import time
 
 import numpy as np
 
+from mems_control.tools.bench.pauses import check_pause
 from mems_control.tools.bench.realtime import REALTIME_RATES
 from mems_control.tools.bench.suite import run_bench
 from mems_control.tools.bench.table import format_table
@@ -39,6 +40,10 @@ def add_arguments(parser):
     parser.add_argument('--soak', type=float, default=0.0, metavar='SECONDS',
                         help='also a long 1 kHz realtime run sampling RSS and counting safe '
                         'entries, ending with a kill -9 of the estimator (e.g. 600)')
+    parser.add_argument('--pause', type=float, nargs=2, metavar=('SECONDS', 'EVERY'),
+                        help="with --soak: the soak's three processes stand still together "
+                        'for SECONDS every EVERY seconds (SIGSTOP, SIGCONT), as a shared VM '
+                        'does now and then; e.g. 0.05 0.3')
     parser.add_argument('--rt-priority', type=int, default=0, metavar='N',
                         help='run the realtime node processes under SCHED_FIFO priority N '
                         '(MEMS_RT_PRIORITY; needs CAP_SYS_NICE or an rtprio limit; default 0: '
@@ -88,6 +93,10 @@ def output_to(path):
 
 def cmd_bench(args):
     """Run the bench with the parsed `args`, print the table, write the JSON."""
+    if args.pause is not None:
+        if not args.soak:
+            raise ValueError('--pause applies to the soak: give --soak SECONDS too')
+        check_pause(*args.pause)
     from mems_control.tools.kernel_cache import announce_compilation
     announce_compilation()
     if getattr(args, 'rt_priority', 0):
@@ -113,7 +122,7 @@ def cmd_bench(args):
                         baseline_executor=args.baseline_executor, domain=domain, log=log,
                         repeats=max(1, args.repeats),
                         sweep=not getattr(args, 'no_sweep', False),
-                        fleet=getattr(args, 'fleet', False))
+                        fleet=getattr(args, 'fleet', False), pause=args.pause)
     print(format_table(res))
     if 'hosts' in res:
         from mems_control.tools.bench.hosts import format_hosts

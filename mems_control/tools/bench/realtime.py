@@ -15,7 +15,8 @@ import time
 import numpy as np
 
 import mems_control
-from mems_control.tools.bench.estimator_kill import EstimatorKill
+from mems_control.tools.bench.estimator_kill import WATCH_BEFORE, EstimatorKill
+from mems_control.tools.bench.pauses import ProcessPauser
 
 REALTIME_RATES = (250.0, 500.0, 1000.0)
 NODE_MODULES = {'plant': 'mems_control.ros.plant_node',
@@ -92,7 +93,7 @@ def loop_env(domain):
 def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1,
                    domain=None, sample_period=0.5, scenario='vdp_duffing', keep_series=False,
                    node_params=None, diagnostics=False, node_prefix=None, node_env=None,
-                   kill_estimator_at=None):
+                   kill_estimator_at=None, pause=None):
     """Plant (realtime at `rate` Hz), estimator and controller as three processes.
 
     `node_prefix` {node: argv} goes before a node's command (e.g. ``ip netns exec NAME``),
@@ -104,7 +105,8 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
     `diagnostics`, the last /diagnostics values of each node (rejected inputs, ...) too.
     `kill_estimator_at` (wall s after the plant's launch, with `diagnostics`): the estimator
     is killed with SIGKILL then (`estimator_kill`), and `estimator_kill` reports the way to
-    the safe command.
+    the safe command. `pause` (seconds, every): from 5 s after the plant's launch the three
+    processes stand still together that long, that often (`pauses.ProcessPauser`).
     """
     from mems_control.config.files import resolve_scenario
     from mems_control.ros.diagnostics_listener import DiagnosticsListener
@@ -124,7 +126,7 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
     for name, assignments in (node_params or {}).items():   # {'controller': ['rho:=8.0']}
         for item in assignments:
             extra[name] += ['-p', item]
-    procs, samples, stderr = {}, {}, {}
+    procs, samples, stderr, pauser = {}, {}, {}, None
     listener = DiagnosticsListener(domain) if diagnostics else None
     wait = listener.spin_for if listener else time.sleep
     plant_rc = None
@@ -149,10 +151,14 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
             stderr[name] = NodeStderr(procs[name])
         limit = time.monotonic() + 60.0 + 3.0 * seconds
+        pauser = None if pause is None else ProcessPauser(
+            [p.pid for p in procs.values()], *pause, start_after=5.0).start()
         kill = None if kill_estimator_at is None or not listener else EstimatorKill(
             listener, time.monotonic(), kill_estimator_at)
         while procs['plant'].poll() is None and time.monotonic() < limit:
             if kill is not None:
+                if pauser is not None and time.monotonic() >= kill.kill_at - WATCH_BEFORE:
+                    pauser.stop()       # the way to the safe command is timed unpaused
                 kill.poll(procs)
             now = time.monotonic()
             for name, p in procs.items():
@@ -161,6 +167,8 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
                     samples.setdefault(name, []).append((now, *s))
             wait(sample_period)
         plant_rc = procs['plant'].poll()
+        if pauser is not None:
+            pauser.stop()
         for name in ('estimator', 'controller'):
             s = proc_sample(procs[name].pid)
             if s is not None:
@@ -168,6 +176,8 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
         if listener:        # the plant's last status; one more (1 s period) from the others
             listener.spin_for(1.5)
     finally:
+        if pauser is not None:
+            pauser.stop()
         if listener:
             listener.close()
         stop_processes(procs.values(), 15.0)
@@ -202,6 +212,8 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
            'in_time_fraction': stats['in_time_fraction'],
            'command_misses': stats['command_misses'], 'latency': stats['latency'],
            'nodes': nodes}
+    if pauser is not None:
+        out['pauses'] = {'pause_s': pause[0], 'every_s': pause[1], 'count': pauser.count}
     if listener:
         out['diagnostics'] = listener.latest
     if kill is not None:
@@ -210,18 +222,18 @@ def bench_realtime(rate, seconds, executor='events', reliable=False, qos_depth=1
 
 
 def bench_soak(seconds, rate=1000.0, executor='events', reliable=False, qos_depth=1,
-               domain=None, sample_period=1.0, kill_estimator=False):
+               domain=None, sample_period=1.0, kill_estimator=False, pause=None):
     """Run one long realtime run.
 
     RSS per node sampled every `sample_period` s: growth after warm-up; the nodes' last
     /diagnostics (rejected inputs, safe-state entries, ...). With `kill_estimator`, the
     estimator is killed with SIGKILL 2 wall seconds before the plant's end (`estimator_kill`):
-    `safe_entries_alive` are the controller's entries before it.
+    `safe_entries_alive` are the controller's entries before it. `pause`: as `bench_realtime`.
     """
     at = max(seconds - 2.0, 1.0) if kill_estimator else None
     res = bench_realtime(rate, seconds, executor, reliable, qos_depth, domain=domain,
                          sample_period=sample_period, keep_series=True, diagnostics=True,
-                         kill_estimator_at=at)
+                         kill_estimator_at=at, pause=pause)
     kill = res.get('estimator_kill')
     res['safe_entries_alive'] = (kill or {}).get('safe_entries_before', res.get(
         'diagnostics', {}).get('controller', {}).get('safe_entries'))

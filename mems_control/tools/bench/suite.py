@@ -42,12 +42,13 @@ def machine_info():
 
 def run_bench(quick=False, realtime=True, rates=REALTIME_RATES, seconds=None, soak=0.0,
               baseline_executor='single', reliable=False, qos_depth=1, domain=None, log=None,
-              repeats=5, sweep=True, fleet=False):
+              repeats=5, sweep=True, fleet=False, pause=None):
     """Run every section; return the JSON-able result (with `targets`).
 
     The 1 kHz EventsExecutor run, the one the targets judge, is repeated `repeats` times of
     10 s (its in-time fraction varies from run to run on a shared machine): the targets take
-    the median run and the worst.
+    the median run and the worst. `pause` (seconds, every): the soak's processes stand still
+    together that often (`pauses.ProcessPauser`).
     """
     log = log or (lambda msg: None)
     res = {'quick': quick, 'machine': machine_info()}
@@ -109,7 +110,7 @@ def run_bench(quick=False, realtime=True, rates=REALTIME_RATES, seconds=None, so
     if soak:
         log(f'soak: {soak:g} s at 1 kHz ...')
         res['soak'] = bench_soak(soak, reliable=reliable, qos_depth=qos_depth, domain=domain,
-                                 kill_estimator=True)
+                                 kill_estimator=True, pause=pause)
     if fleet:       # --fleet: the scaling on one host ...
         from mems_control.tools.bench.fleet import bench_fleet
         res['fleet'] = bench_fleet(quick=quick, reliable=reliable, qos_depth=qos_depth,

@@ -167,9 +167,9 @@ def format_table(res):
 
 
 # counters of the nodes' /diagnostics shown beside the rejected inputs in the soak table
-SOAK_COUNTS = ('safe_entries', 'safe_entries_lost', 'late_ticks', 'max_estimate_age_periods',
-               'clock_resets', 'predictions', 'missing_commands', 'failures',
-               'infeasible_ticks', 'parameter_refusals')
+SOAK_COUNTS = ('safe_entries', 'safe_entries_lost', 'silent_gaps', 'late_ticks',
+               'max_estimate_age_periods', 'clock_resets', 'predictions', 'missing_commands',
+               'failures', 'infeasible_ticks', 'parameter_refusals')
 
 
 def format_soak(s):
@@ -199,6 +199,10 @@ def format_soak(s):
                      f"{v['rss_last_kb']:>8}{_f(v['rss_growth_kb'], 'd'):>8}"
                      f"{_f(v['rss_slope_kb_per_min'], '.0f'):>8}"
                      f"{d.get('rejected_inputs', '-'):>10}  {counts}")
+    if s.get('pauses'):
+        p = s['pauses']
+        lines.append(f"  the three processes paused together {p['count']} times, "
+                     f"{p['pause_s'] * 1e3:g} ms every {p['every_s']:g} s (--pause)")
     kill = s.get('estimator_kill')
     if kill:
         lines.append(f"  every node alive: {s.get('safe_entries_alive')} safe entries; then "
