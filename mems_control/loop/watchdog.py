@@ -20,14 +20,15 @@ of the last estimate at the latest /clock, in sample periods, the safe state is 
 
 A lapse of liveliness while the estimates come on time (a busy machine delays the
 middleware's assertions too) is no trip. Nor is one across the controller's own silence: an
-event after more than the lease plus the plant's pace (the wall interval of the last two
-/clock ticks) without any (`silent_gaps`: the whole machine or this process paused; a shared
-VM's steal time does that for up to 100 ms) restarts a waiting sample's wait when the link
-was not LOST before it, so the estimator's lapse must then last a lease of the controller's
-own hearing. A link LOST before the gap (a lockstep plant waiting out its timeout) keeps its
-wait. An idle controller cannot tell its silence from a pause, so while a LOST link has a
-sample waiting that no event may come to judge (`recheck_due`), the node looks again a lease
-later (`recheck`). `periods` 0 turns the watchdog off.
+event after more than half the lease plus the plant's pace (the wall interval of its last
+two /clock ticks) without any (`silent_gaps`: this process stood still, with the whole VM or
+its vCPU, as a shared VM's steal does for up to 100 ms; or nothing happened) restarts a
+waiting sample's wait when the link was not LOST before it, so the estimator's lapse must
+then last a lease of the controller's own hearing. A link LOST before the gap (a lockstep
+plant waiting out its timeout) keeps its wait. An idle controller cannot tell its silence
+from a pause, so while a LOST link has a sample waiting that no event may come to judge
+(`recheck_due`), the node looks again a lease later (`recheck`). `periods` 0 turns the
+watchdog off.
 
 While safe, every /clock tick's sample is answered with the safe command
 (`command_guard.safe_value`): 0 (`zero`) or the last command computed from an estimate decayed
@@ -118,12 +119,13 @@ class Watchdog:
     def _heard(self, now_ns):
         """Take an event at wall now_ns; tell whether it ends the controller's own silence.
 
-        Silence: no event for more than the lease plus the plant's pace. A waiting sample's
-        wait then restarts at now_ns unless the link was LOST before it.
+        Silence: no event for more than half the lease (the estimator asserts its liveliness
+        that often: a shorter pause lapses no lease) plus the plant's pace. A waiting
+        sample's wait then restarts at now_ns unless the link was LOST before it.
         """
         if self.dead_wall_ns is None or now_ns is None or self.now_ns is None:
             return False
-        if now_ns - self.now_ns <= self.dead_wall_ns + (self.pace_ns or 0):
+        if now_ns - self.now_ns <= self.dead_wall_ns // 2 + (self.pace_ns or 0):
             return False
         self.silent_gaps += 1
         if self.state != LOST and self.waiting_since_ns is not None:
@@ -157,7 +159,9 @@ class Watchdog:
         `period_ns` is the sample period (None while unknown: never stale); `now_ns` the wall
         time.
         """
-        if not self._heard(now_ns) and now_ns is not None and self.clock_wall_ns is not None:
+        silence = self._heard(now_ns)
+        if now_ns is not None and self.clock_wall_ns is not None and (
+                not silence or self.pace_ns is None):     # a pause is not the plant's pace
             self.pace_ns = now_ns - self.clock_wall_ns
         self.clock_wall_ns = now_ns
         self.clock_ns, self.period_ns, self.now_ns = t_ns, period_ns, now_ns
@@ -200,6 +204,7 @@ class Watchdog:
 
         Returns what `link` returns.
         """
+        self._heard(now_ns)
         self.now_ns = now_ns
         if self.safe or not self.stale(self.clock_ns, self.period_ns):
             return None, None
@@ -239,7 +244,7 @@ class Watchdog:
         self.last_estimate_ns = None
         self.answered_ns = -1
         self.u_law = 0.0
-        self.clock_ns = self.waiting_since_ns = None
+        self.clock_ns = self.waiting_since_ns = self.clock_wall_ns = None
         return self._leave()
 
     def _leave(self):

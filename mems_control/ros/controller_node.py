@@ -170,8 +170,10 @@ class ControllerNode(LoopNode):
         self._after_watchdog(change)
 
     def _on_recheck(self):
+        if self._recheck_timer is None:      # released (cleanup) while this call was queued
+            return
         self._recheck_timer.cancel()
-        if not self.active:
+        if not self.active or not self.watchdog.recheck_due():
             return
         u, change = self.watchdog.recheck(time.monotonic_ns())
         if u is not None:

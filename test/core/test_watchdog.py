@@ -338,6 +338,17 @@ def answered_at(wd, k, u, now_ns):
     return answer, change
 
 
+def waiting_at_3_ms():
+    """Return a 1 kHz watchdog (lease 6 ms, alive): samples 0-2 answered, 3 waiting from 3 ms."""
+    wd = Watchdog(PassThrough(), periods=4, late_periods=50, dead_wall_ns=6 * MS)
+    wd.link(ALIVE, 0)
+    for k in range(3):
+        wd.clock(k * TS, TS if k else None, k * MS)
+        answered_at(wd, k, 0.5, k * MS + MS // 2)
+    wd.clock(3 * TS, TS, 3 * MS)
+    return wd
+
+
 def test_a_pause_of_the_whole_machine_is_no_trip_and_a_dead_estimator_is_found_after_it():
     """1 kHz, lease 6 ms: sample 3 waits when every process pauses 100 ms (a VM's steal).
 
@@ -346,12 +357,7 @@ def test_a_pause_of_the_whole_machine_is_no_trip_and_a_dead_estimator_is_found_a
     estimate then answers. A second such wait, the estimator now dead, trips a lease after
     the resume's restart, not at once.
     """
-    wd = Watchdog(PassThrough(), periods=4, late_periods=50, dead_wall_ns=6 * MS)
-    wd.link(ALIVE, 0)
-    for k in range(3):
-        wd.clock(k * TS, TS if k else None, k * MS)
-        answered_at(wd, k, 0.5, k * MS + MS // 2)
-    wd.clock(3 * TS, TS, 3 * MS)                 # sample 3 waits from 3 ms; the pause
+    wd = waiting_at_3_ms()                       # sample 3 waits from 3 ms; the pause
     assert wd.link(LOST, 103 * MS) == (None, None) and wd.silent_gaps == 1
     assert wd.clock(4 * TS, TS, 103 * MS + MS // 10) == (None, None)
     assert answered_at(wd, 3, 0.5, 104 * MS) == (True, None)
@@ -371,12 +377,7 @@ def test_a_pause_of_the_whole_machine_is_no_trip_and_a_dead_estimator_is_found_a
 
 def test_without_the_pause_the_same_wait_trips_at_once():
     """The sequence above with the controller hearing ticks through the wait: dead at once."""
-    wd = Watchdog(PassThrough(), periods=4, late_periods=50, dead_wall_ns=6 * MS)
-    wd.link(ALIVE, 0)
-    for k in range(3):
-        wd.clock(k * TS, TS if k else None, k * MS)
-        answered_at(wd, k, 0.5, k * MS + MS // 2)
-    wd.clock(3 * TS, TS, 3 * MS)
+    wd = waiting_at_3_ms()
     for k in range(1, 100):                      # a silent estimator, the controller awake
         wd.link(LOST if k > 5 else ALIVE, (3 + k) * MS)
     assert wd.link(LOST, 103 * MS) == (None, None)   # no newer tick yet: lockstep-like wait
@@ -397,8 +398,9 @@ def waiting_at_sample_1(periods=4):
 def test_lockstep_timeout_gap_keeps_a_lost_links_wait():
     """A gap after the link was LOST (the plant waiting out its timeout) restarts nothing."""
     wd = waiting_at_sample_1()
-    wd.link(LOST, 7 * MS)
-    assert wd.clock(2 * TS, TS, 1001 * MS) == (0.0, ENTERED) and wd.silent_gaps == 1
+    wd.link(LOST, 7 * MS)        # 6 ms of nothing before it (> 3 + 1): the wait restarts
+    assert wd.silent_gaps == 1 and wd.waiting_since_ns == 7 * MS
+    assert wd.clock(2 * TS, TS, 1001 * MS) == (0.0, ENTERED) and wd.silent_gaps == 2
 
 
 def test_an_idle_controller_rechecks_a_lost_link_a_lease_after_its_silence():
@@ -424,3 +426,46 @@ def test_an_idle_controller_rechecks_a_lost_link_a_lease_after_its_silence():
     lockstep = waiting_at_sample_1(periods=2)
     lockstep.link(LOST, 60 * MS)
     assert not lockstep.recheck_due()
+
+
+def test_the_pace_of_a_100_hz_loop_is_learned_and_its_ticks_are_no_silence():
+    """100 Hz in wall time, each estimate 0.5 ms after its tick: the pace is 10 ms.
+
+    A LOST 8 ms after an unanswered tick is no silence then (8 < 3 + 10): the estimator
+    died, and the next tick finds it dead, 10 ms after the wait began. A 100 ms pause is
+    silence, and it does not become the pace.
+    """
+    wd = Watchdog(PassThrough(), periods=4, late_periods=50, dead_wall_ns=6 * MS)
+    wd.link(ALIVE, 0)
+    for k in range(50):
+        wd.clock(k * TS, TS if k else None, 10 * k * MS)
+        answered_at(wd, k, 0.5, 10 * k * MS + MS // 2)
+    assert wd.pace_ns == 10 * MS and wd.silent_gaps == 1       # the first tick pair only
+    wd.clock(50 * TS, TS, 500 * MS)
+    assert wd.link(LOST, 508 * MS) == (None, None) and wd.silent_gaps == 1
+    assert wd.clock(51 * TS, TS, 510 * MS) == (0.0, ENTERED)
+    wd.clock(52 * TS, TS, 620 * MS)                             # a pause of 100 ms
+    assert wd.silent_gaps == 2 and wd.pace_ns == 10 * MS
+
+
+def test_a_recheck_no_longer_due_leaves_a_pause_to_the_next_event():
+    """The link back ALIVE, the node's armed timer finds nothing due and judges nothing.
+
+    Sample 3 waits; LOST (a recheck due), then ALIVE; the pause; at its end the overdue timer
+    (not due: the node returns) and then LOST: the silence restarts the wait, no entry. A
+    link lost before a pause keeps its wait: the overdue recheck is silence, and dead.
+    """
+    wd = waiting_at_3_ms()
+    wd.clock(4 * TS, TS, 4 * MS)
+    wd.link(LOST, 4 * MS + MS // 2)
+    assert wd.recheck_due()
+    wd.link(ALIVE, 5 * MS)
+    assert not wd.recheck_due()
+    assert wd.link(LOST, 105 * MS) == (None, None) and wd.silent_gaps == 1
+    assert wd.clock(5 * TS, TS, 105 * MS + MS // 10) == (None, None)
+    assert answered_at(wd, 5, 0.5, 106 * MS) == (True, None) and wd.entries == 0
+    wd.clock(6 * TS, TS, 107 * MS)
+    wd.clock(7 * TS, TS, 108 * MS)
+    wd.link(LOST, 108 * MS + MS // 2)            # lost, then the pause
+    assert wd.recheck_due()
+    assert wd.recheck(208 * MS) == (0.0, ENTERED) and wd.silent_gaps == 2

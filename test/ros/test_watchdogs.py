@@ -229,7 +229,7 @@ def test_controller_safe_state_and_recovery(h, mode):
     assert d.status('controller')[-1][0] != DiagnosticStatus.ERROR
 
 
-def test_late_estimate_of_a_live_estimator_is_waited_for_a_dead_one_goes_safe_at_once(h):
+def test_late_estimate_of_a_live_estimator_is_waited_for_a_dead_one_goes_safe_without_a_tick(h):
     """Late versus dead, through the liveliness of `estimator_alive`.
 
     A stub offers the estimator's liveliness writer: the controller's link is alive, and
