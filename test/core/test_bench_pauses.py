@@ -43,7 +43,8 @@ def test_a_gone_process_is_no_error():
     assert pauser.stop() >= 2
 
 
-@pytest.mark.parametrize('pause, every', [(0.0, 1.0), (1.0, 1.0), (2.0, 1.0), (-0.1, 1.0)])
+@pytest.mark.parametrize('pause, every', [(0.0, 1.0), (1.0, 1.0), (2.0, 1.0), (-0.1, 1.0),
+                                          (0.05, float('inf')), (float('nan'), 1.0)])
 def test_a_pause_not_shorter_than_its_period_is_refused(pause, every):
     with pytest.raises(ValueError, match='shorter'):
         check_pause(pause, every)

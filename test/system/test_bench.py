@@ -97,12 +97,21 @@ def test_mems_bench_help(node_env):
     assert '--soak' in proc.stdout and '--json' in proc.stdout
 
 
+@pytest.mark.parametrize('program', [['mems_control.tools.cli.main', 'bench'],
+                                     ['mems_control.tools.bench']])
 @pytest.mark.parametrize('args, says', [(['--pause', '0.05', '0.3'], '--soak'),
-                                        (['--soak', '60', '--pause', '0.3', '0.05'], 'shorter')])
-def test_mems_bench_refuses_a_pause_it_cannot_make(node_env, args, says):
-    """`--pause` without `--soak`, or not shorter than its period: one line, exit 2, no run."""
-    proc = subprocess.run([sys.executable, '-m', 'mems_control.tools.cli.main', 'bench', *args],
+                                        (['--soak', '60', '--pause', '0.3', '0.05'], 'shorter'),
+                                        (['--soak', '60', '--pause', '0.05', 'inf'], 'shorter')])
+def test_mems_bench_refuses_a_pause_it_cannot_make(node_env, program, args, says):
+    """`--pause` without `--soak`, or not shorter than its period: exit 2, no run.
+
+    `mems bench` says it in one line; `python -m mems_control.tools.bench` as argparse does
+    (the usage, then the line).
+    """
+    proc = subprocess.run([sys.executable, '-m', *program, *args],
                           env=node_env, capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2 and proc.stdout == ''
-    assert proc.stderr.startswith('mems: error: ') and says in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert proc.returncode == 2 and proc.stdout == '' and 'Traceback' not in proc.stderr
+    assert says in proc.stderr.strip().splitlines()[-1]
+    if program[-1] == 'bench':
+        assert proc.stderr.startswith('mems: error: ')
+        assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr

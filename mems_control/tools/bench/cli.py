@@ -146,4 +146,8 @@ def main(argv=None):
     """`mems bench` as a program."""
     parser = add_arguments(argparse.ArgumentParser(prog='mems bench', description=__doc__
                                                    .split('\n\n')[0]))
-    return cmd_bench(parser.parse_args(argv))
+    args = parser.parse_args(argv)
+    try:
+        return cmd_bench(args)
+    except ValueError as exc:       # refused arguments: one line, exit 2 (as `mems bench`)
+        parser.error(str(exc))

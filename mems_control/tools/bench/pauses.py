@@ -3,14 +3,15 @@
 A shared VM's vCPUs are taken away now and then (steal time) and every process of the loop
 stops at once; SIGSTOP to all of them, then SIGCONT, reproduces that on demand.
 """
+import math
 import os
 import signal
 import threading
 
 
 def check_pause(pause, every):
-    """Raise ValueError unless 0 < pause < every (seconds)."""
-    if not 0.0 < pause < every:
+    """Raise ValueError unless 0 < pause < every (seconds, finite)."""
+    if not (math.isfinite(every) and 0.0 < pause < every):
         raise ValueError(f'pause {pause:g} s must be positive and shorter than every '
                          f'{every:g} s')
 
@@ -49,8 +50,8 @@ class ProcessPauser:
         if self._stop.wait(self.start_after):
             return
         while not self._stop.wait(self.every - self.pause):
-            self._signal(signal.SIGSTOP)
             try:
+                self._signal(signal.SIGSTOP)
                 self._stop.wait(self.pause)
             finally:
                 self._signal(signal.SIGCONT)
