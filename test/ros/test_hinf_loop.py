@@ -205,8 +205,11 @@ def test_three_processes_complete_a_short_scenario(tmp_path, node_processes, ros
             while procs['plant'].running and time.monotonic() - t0 < 90:
                 ex.spin_once(timeout_sec=0.05)
             assert procs['plant'].poll() == 0, procs['plant'].describe()
-            for _ in range(10):
-                ex.spin_once(timeout_sec=0.02)
+            # the listener may still be behind: take what is queued up to the last command
+            t0 = time.monotonic()
+            while not (got and got[-1].header.stamp.nanosec == 990_000_000
+                       and got[-1].header.stamp.sec == 2) and time.monotonic() - t0 < 30:
+                ex.spin_once(timeout_sec=0.05)
             for name in ('estimator', 'controller'):
                 procs[name].send_signal(signal.SIGINT)
             for name in ('estimator', 'controller'):
