@@ -236,6 +236,16 @@ class Watchdog:
         self.answered_ns = t_ns
         return u
 
+    def resume(self):
+        """Forget the last estimate's age and any wait: the controller was inactive.
+
+        It took no estimate meanwhile, so the age counts from the next one, as at the start;
+        the samples answered while inactive stay answered. Returns the change.
+        """
+        self.last_estimate_ns = self.waiting_since_ns = self.waiting_ns = None
+        self.now_ns = self.clock_wall_ns = None
+        return self._leave()
+
     def reset(self):
         """Forget estimates and answers (the clock went back: a restarted plant).
 

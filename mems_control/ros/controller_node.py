@@ -25,7 +25,8 @@ simulated time in lockstep (`diagnostics_clock`).
 Lifecycle: configure builds the control law and its watchdog; a configured but inactive
 controller (deactivated, or `autostart` false) answers every clock tick with the safe command
 (`safe_mode`: 0, or the last command decaying), through the same saturation and slew limit,
-and never runs the law; cleanup drops the law (the next configure starts afresh).
+and never runs the law; activate counts the estimate's age afresh (no safe entry for the
+inactive time); cleanup drops the law (the next configure starts afresh).
 """
 import copy
 import time
@@ -104,6 +105,9 @@ class ControllerNode(LoopNode):
 
     def release_objects(self):
         self.ctrl = self.watchdog = self._rho_period = self._recheck_timer = None
+
+    def activate_node(self):
+        self._after_watchdog(self.watchdog.resume())
 
     def _apply(self, v):
         if self.ctrl is None:

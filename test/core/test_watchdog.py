@@ -469,3 +469,25 @@ def test_a_recheck_no_longer_due_leaves_a_pause_to_the_next_event():
     wd.link(LOST, 108 * MS + MS // 2)            # lost, then the pause
     assert wd.recheck_due()
     assert wd.recheck(208 * MS) == (0.0, ENTERED) and wd.silent_gaps == 2
+
+
+def test_resume_after_an_inactive_time_counts_the_age_afresh():
+    """Reactivated: the first tick is no entry, its estimate answers it.
+
+    Without resume the same tick finds the last estimate 100 periods old: safe, and the
+    estimate that follows is superseded. Samples answered while inactive stay answered.
+    """
+    for resumed in (False, True):
+        wd = Watchdog(PassThrough(), periods=4, late_periods=50, dead_wall_ns=6 * MS)
+        wd.link(ALIVE, 0)
+        for k in range(3):
+            wd.clock(k * TS, TS if k else None, k * MS)
+            answered_at(wd, k, 0.5, k * MS + MS // 2)
+        assert wd.inactive_command(50 * TS) == 0.0           # inactive: a safe command
+        if resumed:
+            assert wd.resume() is None
+        assert wd.answered_ns == 50 * TS                      # answered while inactive
+        u, change = wd.clock(103 * TS, TS, 103 * MS)
+        assert (change is None) == resumed and (u is None) == resumed
+        left = None if resumed else LEFT
+        assert answered_at(wd, 103, 0.5, 103 * MS + MS // 2) == (resumed, left)

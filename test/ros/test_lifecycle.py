@@ -187,3 +187,31 @@ def test_a_paused_plant_goes_on_as_if_it_had_not_paused(tmp_path):
     assert got['t'].size == steps
     for key in ('x', 'x_hat', 'x_d', 'u'):
         np.testing.assert_allclose(got[key], solo[key], rtol=0, atol=1e-12, err_msg=key)
+
+
+def test_reactivated_the_first_tick_gets_the_law_not_a_safe_entry(h):
+    """Active, deactivated for 20 ticks, active again: the clock then its estimate.
+
+    As the loop sends them (the controller hears sample k's /clock before its estimate), the
+    first sample after the activation is answered by the law: no safe entry for the time
+    the controller was inactive (its last estimate's age counts afresh).
+    """
+    far = (0.5, 0.0, -0.5, 0.0)
+    assert h.set_state(Transition.TRANSITION_ACTIVATE)
+    for _ in range(3):
+        assert h.tick(estimate=far)[1] != 0.0
+    assert h.set_state(Transition.TRANSITION_DEACTIVATE)
+    for _ in range(20):
+        assert h.tick() == (h.t_ns, 0.0)
+    assert h.set_state(Transition.TRANSITION_ACTIVATE)
+    h.t_ns += PERIOD
+    n = len(h.commands)
+    h.pub_clock.publish(Clock(clock=ns_to_stamp(h.t_ns)))
+    h.spin_until(lambda: h.ctrl.watchdog.clock_ns == h.t_ns)
+    msg = JointState(name=list(STATES), position=list(far))
+    msg.header.stamp = ns_to_stamp(h.t_ns)
+    h.pub_est.publish(msg)
+    assert h.spin_until(lambda: len(h.commands) > n)
+    cmd = h.commands[-1]
+    assert cmd.header.stamp.sec * 10 ** 9 + cmd.header.stamp.nanosec == h.t_ns
+    assert cmd.effort[0] != 0.0 and h.ctrl.watchdog.entries == 0
