@@ -64,6 +64,7 @@ class Watchdog:
         self.dead_entries = 0         # ... of them with the estimator's link lost
         self.superseded = 0           # estimates for a sample a safe command answered
         self.last_estimate_ns = None  # stamp of the last accepted estimate
+        self.resumed_ns = None        # the newest sample answered when last activated
         self.answered_ns = -1         # newest sample a command answered
         self.u_law = 0.0              # the last command computed from an estimate
         self.state = UNKNOWN          # the estimator's link
@@ -96,10 +97,15 @@ class Watchdog:
         return self.periods
 
     def age_periods(self, t_ns, period_ns):
-        """Age of the last estimate at t_ns in periods (None: no estimate or no period)."""
-        if self.last_estimate_ns is None or not period_ns:
+        """Age of the last estimate at t_ns in periods (None: no estimate or no period).
+
+        Counted from the activation (`resume`) when that came later.
+        """
+        since = max((v for v in (self.last_estimate_ns, self.resumed_ns) if v is not None),
+                    default=None)
+        if since is None or not period_ns:
             return None
-        return (t_ns - self.last_estimate_ns) / period_ns
+        return (t_ns - since) / period_ns
 
     def stale(self, t_ns, period_ns):
         """Tell whether a /clock at t_ns is past the current link's bound."""
@@ -217,16 +223,13 @@ class Watchdog:
             self.entries += 1
             self.dead_entries += self.state == LOST
             change = ENTERED
-        if t_ns <= self.answered_ns:
-            return None, change
-        t = t_ns * 1e-9
-        u = self.controller.external_command(t, safe_value(
-            self.mode, self.u_law, t, self.last_estimate_ns * 1e-9, self.decay))
-        self.answered_ns = t_ns
-        return u, change
+        return self.safe_command(t_ns), change
 
-    def inactive_command(self, t_ns):
-        """Return the safe command for sample t_ns of an inactive controller (None: answered)."""
+    def safe_command(self, t_ns):
+        """Return the safe command for sample t_ns (None: answered already); marks it answered.
+
+        Also what an inactive controller answers every tick with.
+        """
         if t_ns <= self.answered_ns:
             return None
         t = t_ns * 1e-9
@@ -237,13 +240,14 @@ class Watchdog:
         return u
 
     def resume(self):
-        """Forget the last estimate's age and any wait: the controller was inactive.
+        """Count the estimate's age from now on: the controller was inactive.
 
-        It took no estimate meanwhile, so the age counts from the next one, as at the start;
-        the samples answered while inactive stay answered. Returns the change.
+        It took no estimate meanwhile and answered the samples itself (`safe_command`),
+        so the age counts from the newest of them, and any wait and silence are forgotten.
+        Returns the change.
         """
-        self.last_estimate_ns = self.waiting_since_ns = self.waiting_ns = None
-        self.now_ns = self.clock_wall_ns = None
+        self.resumed_ns = self.answered_ns if self.answered_ns >= 0 else None
+        self.waiting_since_ns = self.waiting_ns = self.now_ns = self.clock_wall_ns = None
         return self._leave()
 
     def reset(self):
@@ -251,7 +255,7 @@ class Watchdog:
 
         The counters and the link are kept. Returns the change.
         """
-        self.last_estimate_ns = None
+        self.last_estimate_ns = self.resumed_ns = None
         self.answered_ns = -1
         self.u_law = 0.0
         self.clock_ns = self.waiting_since_ns = self.clock_wall_ns = None

@@ -187,7 +187,7 @@ class ControllerNode(LoopNode):
 
     def on_clock_inactive(self, t_ns):
         """Inactive (deactivated, or configured without autostart): the safe command."""
-        u = self.watchdog.inactive_command(t_ns)
+        u = self.watchdog.safe_command(t_ns)
         if u is not None:
             self.last_stamp_ns = t_ns
             self._publish_cmd(self._write_cmd(t_ns, (u,)))

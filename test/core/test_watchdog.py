@@ -338,13 +338,19 @@ def answered_at(wd, k, u, now_ns):
     return answer, change
 
 
-def waiting_at_3_ms():
-    """Return a 1 kHz watchdog (lease 6 ms, alive): samples 0-2 answered, 3 waiting from 3 ms."""
+def answered_at_1khz():
+    """Return a 1 kHz watchdog (lease 6 ms, alive): samples 0-2 answered 0.5 ms after ticks."""
     wd = Watchdog(PassThrough(), periods=4, late_periods=50, dead_wall_ns=6 * MS)
     wd.link(ALIVE, 0)
     for k in range(3):
         wd.clock(k * TS, TS if k else None, k * MS)
         answered_at(wd, k, 0.5, k * MS + MS // 2)
+    return wd
+
+
+def waiting_at_3_ms():
+    """Return `answered_at_1khz()` with sample 3 waiting from 3 ms."""
+    wd = answered_at_1khz()
     wd.clock(3 * TS, TS, 3 * MS)
     return wd
 
@@ -471,23 +477,34 @@ def test_a_recheck_no_longer_due_leaves_a_pause_to_the_next_event():
     assert wd.recheck(208 * MS) == (0.0, ENTERED) and wd.silent_gaps == 2
 
 
+def inactive_for_100_ticks():
+    """Return `answered_at_1khz()` with samples 3-102 answered by an inactive controller."""
+    wd = answered_at_1khz()
+    for k in range(3, 103):                      # the inactive controller answers each tick
+        assert wd.safe_command(k * TS) == 0.0
+    return wd
+
+
 def test_resume_after_an_inactive_time_counts_the_age_afresh():
     """Reactivated: the first tick is no entry, its estimate answers it.
 
-    Without resume the same tick finds the last estimate 100 periods old: safe, and the
-    estimate that follows is superseded. Samples answered while inactive stay answered.
+    Without resume the same tick finds the last estimate 101 periods old: safe, and the
+    estimate that follows is superseded.
     """
     for resumed in (False, True):
-        wd = Watchdog(PassThrough(), periods=4, late_periods=50, dead_wall_ns=6 * MS)
-        wd.link(ALIVE, 0)
-        for k in range(3):
-            wd.clock(k * TS, TS if k else None, k * MS)
-            answered_at(wd, k, 0.5, k * MS + MS // 2)
-        assert wd.inactive_command(50 * TS) == 0.0           # inactive: a safe command
+        wd = inactive_for_100_ticks()
         if resumed:
             assert wd.resume() is None
-        assert wd.answered_ns == 50 * TS                      # answered while inactive
         u, change = wd.clock(103 * TS, TS, 103 * MS)
         assert (change is None) == resumed and (u is None) == resumed
         left = None if resumed else LEFT
         assert answered_at(wd, 103, 0.5, 103 * MS + MS // 2) == (resumed, left)
+
+
+def test_a_dead_estimator_after_the_activation_is_found_from_it():
+    """No estimate after the activation: the age counts from the last inactive answer."""
+    wd = inactive_for_100_ticks()
+    wd.resume()
+    for k in range(103, 153):                    # ages 1..50 periods: the late bound
+        assert wd.clock(k * TS, TS, k * MS) == (None, None), k
+    assert wd.clock(153 * TS, TS, 153 * MS) == (0.0, ENTERED)
