@@ -36,7 +36,9 @@ as u·exp(−(t − t_last)/τ) (`hold`, t_last that estimate's stamp, τ = `dec
 controller's saturation and slew limit (`external_command`). The next estimate ends the safe
 state; one stamped with a sample a safe command answered already gets no command (counted in
 `superseded`). Once safe, the bound is `periods` whatever the link. A relaxed or disabled
-watchdog ends it at the next tick, a clock reset (a restarted plant) at once.
+watchdog ends it at the next tick, a clock reset (a restarted plant) at once. An inactive
+controller answers each tick with the same safe command (`safe_command`); activated again
+(`resume`), the age counts from the newest sample it answered so.
 """
 from mems_control.numerics.controllers.command_guard import safe_value
 
