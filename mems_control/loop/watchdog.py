@@ -27,8 +27,8 @@ waiting sample's wait when the link was not LOST before it, so the estimator's l
 then last a lease of the controller's own hearing. A link LOST before the gap (a lockstep
 plant waiting out its timeout) keeps its wait. An idle controller cannot tell its silence
 from a pause, so while a LOST link has a sample waiting that no event may come to judge
-(`recheck_due`), the node looks again a lease later (`recheck`). `periods` 0 turns the
-watchdog off.
+(`recheck_due`), the node looks again a lease later (`link` with the same state). `periods`
+0 turns the watchdog off.
 
 While safe, every /clock tick's sample is answered with the safe command
 (`command_guard.safe_value`): 0 (`zero`) or the last command computed from an estimate decayed
@@ -103,8 +103,9 @@ class Watchdog:
 
         Counted from the activation (`resume`) when that came later.
         """
-        since = max((v for v in (self.last_estimate_ns, self.resumed_ns) if v is not None),
-                    default=None)
+        since = self.last_estimate_ns
+        if self.resumed_ns is not None and (since is None or self.resumed_ns > since):
+            since = self.resumed_ns
         if since is None or not period_ns:
             return None
         return (t_ns - since) / period_ns
@@ -201,22 +202,12 @@ class Watchdog:
     def recheck_due(self):
         """Tell whether a LOST link's waiting sample (a newer /clock came) is not yet dead.
 
-        The node then calls `recheck` a lease later, in case no event comes meanwhile.
+        The node then calls `link` with the same state a lease later, in case no event comes
+        meanwhile.
         """
         return (self.state == LOST and not self.safe and self.dead_wall_ns is not None
                 and self.waiting_since_ns is not None and self.clock_ns is not None
                 and self.clock_ns > self.waiting_ns)
-
-    def recheck(self, now_ns):
-        """Judge the link again at wall now_ns, no event having come (a timer of the node).
-
-        Returns what `link` returns.
-        """
-        self._heard(now_ns)
-        self.now_ns = now_ns
-        if self.safe or not self.stale(self.clock_ns, self.period_ns):
-            return None, None
-        return self._safe_answer(self.clock_ns)
 
     def _safe_answer(self, t_ns):
         change = None

@@ -177,13 +177,8 @@ class ControllerNode(LoopNode):
         if self._recheck_timer is None:      # released (cleanup) while this call was queued
             return
         self._recheck_timer.cancel()
-        if not self.active or not self.watchdog.recheck_due():
-            return
-        u, change = self.watchdog.recheck(time.monotonic_ns())
-        if u is not None:
-            self.last_stamp_ns = self.watchdog.answered_ns
-            self._publish_cmd(self._write_cmd(self.last_stamp_ns, (u,)))
-        self._after_watchdog(change)
+        if self.active and self.watchdog.recheck_due():
+            self.on_link(self.watchdog.state)     # judged again, as if the event came now
 
     def on_clock_inactive(self, t_ns):
         """Inactive (deactivated, or configured without autostart): the safe command."""

@@ -426,8 +426,8 @@ def test_an_idle_controller_rechecks_a_lost_link_a_lease_after_its_silence():
             answered_at(wd, k, 0.5, k * MS + MS // 2)
     assert not wd.recheck_due()
     assert wd.link(LOST, 58 * MS) == (None, None) and wd.recheck_due()
-    assert wd.recheck(63 * MS) == (None, None)              # 5 ms since the restart
-    assert wd.recheck(65 * MS) == (0.0, ENTERED)            # 7 ms: dead
+    assert wd.link(LOST, 63 * MS) == (None, None)              # 5 ms since the restart
+    assert wd.link(LOST, 65 * MS) == (0.0, ENTERED)            # 7 ms: dead
     assert wd.answered_ns == 8 * TS and not wd.recheck_due()
     lockstep = waiting_at_sample_1(periods=2)
     lockstep.link(LOST, 60 * MS)
@@ -474,7 +474,7 @@ def test_a_recheck_no_longer_due_leaves_a_pause_to_the_next_event():
     wd.clock(7 * TS, TS, 108 * MS)
     wd.link(LOST, 108 * MS + MS // 2)            # lost, then the pause
     assert wd.recheck_due()
-    assert wd.recheck(208 * MS) == (0.0, ENTERED) and wd.silent_gaps == 2
+    assert wd.link(LOST, 208 * MS) == (0.0, ENTERED) and wd.silent_gaps == 2
 
 
 def inactive_for_100_ticks():
